@@ -5,10 +5,11 @@ vectors u_k, following J. W. Perram and H. G. Petersen, "New rigid body equation
 motion for molecular dynamics", Molecular Simulation (1988).
 """
 
-from .dynamics import FORMS, AxisDynamics, RigidState
-from .forces import CallableForces, ForceBackend, LennardJonesForces, NoForces
-from .methods import METHODS
-from .rigidbody import BodyKind, RigidBody, RigidBodySet
+from omm_axes.core.dynamics import AxisDynamics, RigidState
+from omm_axes.core.forms import FORMS
+from omm_axes.core.rigidbody import BodyKind, RigidBody, RigidBodySet
+from omm_axes.core.schemes import METHODS
+from omm_axes.forces import CallableForces, ForceBackend, LennardJonesForces, NoForces
 
 __version__ = "0.1.0"
 
@@ -16,7 +17,7 @@ __version__ = "0.1.0"
 def __getattr__(name: str):
     # The OpenMM adapter is imported on first use, so that the numerical core works without OpenMM.
     if name == "AxisIntegrator":
-        from .integrator import AxisIntegrator
+        from omm_axes.openmm.integrator import AxisIntegrator
 
         return AxisIntegrator
     raise AttributeError(f"module 'omm_axes' has no attribute {name!r}")

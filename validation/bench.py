@@ -19,7 +19,7 @@ import io
 import pstats
 from pathlib import Path
 
-from omm_axes.cli import main as omm_axes_main
+from omm_axes.app.cli import main as omm_axes_main
 
 RESULTS = Path(__file__).parent / "results"
 
@@ -31,7 +31,7 @@ def profile_paper_scheme(molecules_cells: int = 10, steps: int = 100) -> str:
     from openmm.app import Simulation
 
     from omm_axes import AxisIntegrator
-    from omm_axes.propane import build_propane
+    from omm_axes.models.propane import build_propane
 
     box = build_propane(cells=molecules_cells, temperature=300.0, seed=0)
     system, topology, positions = box.to_openmm(cutoff=0.9, switch_distance=0.6)

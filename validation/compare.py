@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from omm_axes.runs import PropaneRun, leapfrog_start, run_propane
+from omm_axes.app.runs import PropaneRun, leapfrog_start, run_propane
 
 RESULTS = Path(__file__).parent / "results"
 #: Integrators of the comparison: name -> (PropaneRun.integrator, Verlet constraint tolerance).
@@ -150,7 +150,7 @@ def short_time_agreement(cells: int = 2, platform: str = "Reference", dt_fs: flo
     from openmm.app import Simulation
 
     from omm_axes import AxisIntegrator
-    from omm_axes.propane import build_propane
+    from omm_axes.models.propane import build_propane
 
     box = build_propane(cells, 300.0, seed=0)
     system, topology, positions = box.to_openmm(0.9 if cells > 1 else 0.45, 0.6 if cells > 1 else 0.35)
@@ -241,7 +241,7 @@ def compare(quick: bool = False, log=print) -> dict:
         runs += timestep_scan(10, "CPU", TIMESTEPS_FS, 0.5, log=log)
         ccma = ccma_scan(log=log)
         agreement = short_time_agreement(time_ps=4.0, interval=20)
-    from omm_axes.validation import equilibrium
+    from omm_axes_validation import equilibrium
 
     return {"runs": runs, "largest_stable": largest_stable(runs), "ccma": ccma, "short_time_agreement": agreement,
             "equilibrium": equilibrium.run(quick), "quick": quick}  # fmt: skip
@@ -252,18 +252,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="16 molecules, three timesteps, short runs")
     parser.add_argument("--output", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
-    report = compare(args.quick)
-    args.output.mkdir(parents=True, exist_ok=True)
-    (args.output / "compare.json").write_text(json.dumps(report, indent=2))
-    figures = plot(report, args.output)
-    from omm_axes.validation import equilibrium
+    return write(args.output, args.quick)
 
-    figures.append(equilibrium.plot(report["equilibrium"], args.output))
+
+def write(output: Path, quick: bool = False) -> int:
+    """Run the comparison and write compare.json and its figures into ``output``; returns 0."""
+    from omm_axes_validation import equilibrium
+
+    report = compare(quick)
+    output.mkdir(parents=True, exist_ok=True)
+    (output / "compare.json").write_text(json.dumps(report, indent=2))
+    figures = plot(report, output)
+    figures.append(equilibrium.plot(report["equilibrium"], output))
     print("largest timestep with relative energy range < 1e-4:")
     for row in report["largest_stable"]:
         speed = f"{row['steps_per_s']:.0f} steps/s, {row['ns_per_day']:.2f} ns/day"
         print(f"  {row['integrator']:>24} N={row['molecules']:5d}: {row['dt_fs']} fs, {speed}")
-    print(f"wrote {args.output / 'compare.json'} and {', '.join(figures)}")
+    print(f"wrote {output / 'compare.json'} and {', '.join(figures)}")
     return 0
 
 

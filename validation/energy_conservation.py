@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from omm_axes.runs import PAPER_TABLES, PropaneRun, run_propane
+from omm_axes.app.runs import PAPER_TABLES, PropaneRun, run_propane
 
 TIMESTEPS_FS = (4.2, 2.1, 1.05)
 SWITCHES_NM = (None, 0.8, 0.6, 0.3)

@@ -27,8 +27,8 @@ import mdtraj
 import numpy as np
 
 from omm_axes import analysis
-from omm_axes.propane import PropaneBox, build_propane
-from omm_axes.runs import PropaneRun, RunEngine
+from omm_axes.app.runs import PropaneRun, RunEngine
+from omm_axes.models.propane import PropaneBox, build_propane
 from omm_axes.units import BOLTZMANN
 
 RESULTS = Path(__file__).parent / "results"

@@ -32,7 +32,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from omm_axes.runs import PAPER_TABLES, PropaneRun, run_propane
+from omm_axes.app.runs import PAPER_TABLES, PropaneRun, run_propane
 
 RESULTS = Path(__file__).parent / "results"
 PC_STEP_FS = 2.1
@@ -149,16 +149,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="runs ten times shorter")
     parser.add_argument("--output", type=Path, default=RESULTS, help="folder for paper.json and paper.md")
     args = parser.parse_args(argv)
+    return write(args.output, args.quick)
+
+
+def write(output: Path, quick: bool = False) -> int:
+    """Reproduce the tables and write paper.json and paper.md into ``output``; returns 0."""
     report = reproduce(
-        args.quick,
+        quick,
         progress=lambda row: print(f"table {row['table']} {row['backend']} {row['method']} done", flush=True),
     )
-    args.output.mkdir(parents=True, exist_ok=True)
-    (args.output / "paper.json").write_text(json.dumps(report, indent=2))
+    output.mkdir(parents=True, exist_ok=True)
+    (output / "paper.json").write_text(json.dumps(report, indent=2))
     table = format_table(report)
-    (args.output / "paper.md").write_text(table)
+    (output / "paper.md").write_text(table)
     print(table)
-    print(f"wrote {args.output / 'paper.json'} and {args.output / 'paper.md'}")
+    print(f"wrote {output / 'paper.json'} and {output / 'paper.md'}")
     return 0
 
 

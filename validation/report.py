@@ -37,7 +37,7 @@ def _versions() -> dict:
 
 
 def _run_parts(output: Path, quick: bool, reuse: bool) -> dict:
-    from omm_axes.validation import compare, energy_conservation, paper, section33
+    from omm_axes_validation import compare, energy_conservation, paper, section33
 
     flags = ["--quick"] if quick else []
     parts = {
@@ -66,7 +66,7 @@ def _run_parts(output: Path, quick: bool, reuse: bool) -> dict:
 
 def write_report(output: Path, timings: dict) -> Path:
     """report.md from the JSON files in ``output``."""
-    from omm_axes.validation.paper import format_table
+    from omm_axes_validation.paper import format_table
 
     paper_report = json.loads((output / "paper.json").read_text())
     section = json.loads((output / "section33.json").read_text())
@@ -193,9 +193,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reuse", action="store_true", help="reuse parts whose results are in the output folder")
     parser.add_argument("--output", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
-    args.output.mkdir(parents=True, exist_ok=True)
-    timings = _run_parts(args.output, args.quick, args.reuse)
-    path = write_report(args.output, timings)
+    return write(args.output, args.quick, args.reuse)
+
+
+def write(output: Path, quick: bool = False, reuse: bool = False) -> int:
+    """Run every part (or reuse those already in ``output``) and write report.md; returns 0."""
+    output.mkdir(parents=True, exist_ok=True)
+    timings = _run_parts(output, quick, reuse)
+    path = write_report(output, timings)
     print(f"wrote {path}")
     return 0
 

@@ -24,9 +24,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
-from omm_axes import correction as corr
-from omm_axes import equations as eq
-from omm_axes.methods import RK5, RungeKutta
+from omm_axes.core import correction as corr
+from omm_axes.core import equations as eq
+from omm_axes.core.schemes import RK5, RungeKutta
 
 RESULTS = Path(__file__).parent / "results"
 LAMBDAS = np.array([0.7, 0.3])  # dalton nm^2

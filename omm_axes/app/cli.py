@@ -1,0 +1,180 @@
+"""Command line: ``omm-axes run`` and ``bench``, and the subcommands that installed packages add (the validation's).
+
+A thin parser over functions that take arguments; each subcommand sets its ``handler``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from importlib.metadata import entry_points
+from pathlib import Path
+
+__all__ = ["COMMAND_GROUP", "main", "make_output_folder"]
+
+#: Entry point group of further subcommands: each entry is a function ``add(subparsers)`` that adds
+#: its parser and sets ``handler`` (arguments -> exit status) as a default.
+COMMAND_GROUP = "omm_axes.commands"
+
+
+def _progress_printer(stream):
+    """A one-line progress bar on a terminal; nothing otherwise."""
+    if not stream.isatty():
+        return None
+
+    def show(done: int, total: int) -> None:
+        width = 30
+        filled = int(width * done / total)
+        stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} steps")
+        if done == total:
+            stream.write("\n")
+        stream.flush()
+
+    return show
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit status 2
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="omm-axes", description="Principal-axis rigid-body MD (Perram & Petersen) for OpenMM.")
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    run = commands.add_parser("run", help="NVE run of a BCC propane box; prints energy and constraint figures")
+    run.add_argument("--cells", type=_positive_int, default=2, help="BCC cells per edge: 2*cells^3 molecules (2: 16)")
+    run.add_argument("--temperature", type=float, default=300.0, help="initial temperature, K (default 300)")
+    run.add_argument("--density", type=float, default=2.5, help="molecules per nm^3 (default 2.5, Table 1)")
+    run.add_argument("--seed", type=int, default=0, help="random seed of orientations and velocities")
+    run.add_argument("--cutoff", type=float, default=0.9, help="Lennard-Jones cutoff, nm (default 0.9)")
+    run.add_argument("--switch-distance", type=float, default=0.6, help="switching starts here, nm; <= 0: none")
+    run.add_argument("--image-sum", action="store_true", help="numpy platform: sum all periodic images (any cutoff)")
+    run.add_argument("--platform", default="numpy", help="numpy (double-precision NumPy forces) or an OpenMM platform")
+    run.add_argument("--integrator", default="paper", help="paper, rk5, rk4, or verlet (OpenMM, with constraints)")
+    run.add_argument("--form", default="lagrangian", help="lagrangian or hamiltonian")
+    run.add_argument("--no-correction", action="store_true", help="switch the section-4 correction off")
+    run.add_argument("--timestep", type=float, default=2.1, help="timestep, fs (default 2.1)")
+    run.add_argument("--start-timestep", type=float, default=0.52, help="numpy platform, paper: RK5 start step, fs")
+    run.add_argument("--steps", type=_positive_int, default=1000, help="number of steps (default 1000)")
+    run.add_argument("--report-interval", type=_positive_int, default=10, help="steps between reports and frames")
+    run.add_argument("--output", type=Path, help="write topology.pdb, trajectory.dcd, energies.csv, ... here")
+    bench = commands.add_parser("bench", help="steps/s of this integrator beside OpenMM's, interleaved, in one run")
+    bench.add_argument("--molecules", type=_positive_int, nargs="+", default=[16, 250, 2000, 8192])
+    bench.add_argument("--contenders", nargs="+", default=["force", "verlet", "paper", "rk5", "rk4", "numpy"])
+    bench.add_argument("--platform", default="CPU", help="OpenMM platform (default CPU)")
+    bench.add_argument("--repetitions", type=_positive_int, default=3)
+    bench.add_argument("--seconds", type=float, default=2.0, help="timed duration of each measurement")
+    bench.add_argument("--output", type=Path, default=Path("."), help="folder for bench.json and bench.png")
+    run.set_defaults(handler=_run)
+    bench.set_defaults(handler=_bench)
+    for entry in entry_points(group=COMMAND_GROUP):
+        entry.load()(commands)
+    return parser
+
+
+def make_output_folder(folder: Path) -> None:
+    """Create ``folder`` (and its parents) or raise a one-line ValueError."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ValueError(f"cannot create output folder {folder}: {error.strerror or error}") from None
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from omm_axes.app.benchmark import run_benchmark, write_results
+    from omm_axes.openmm.forces import available_platforms
+
+    if args.platform not in available_platforms():
+        raise ValueError(f"unknown platform {args.platform!r}; available: {', '.join(available_platforms())}")
+    make_output_folder(args.output)
+    result = run_benchmark(
+        args.molecules, args.contenders, args.platform, args.repetitions, args.seconds, _progress_printer(sys.stderr)
+    )
+    write_results(result, args.output)
+    print(f"{'contender':>8} {'molecules':>9} {'steps/s':>10} {'evals/s':>10} {'ms/step':>9} {'peak MB':>8}")
+    for run in sorted(result["runs"], key=lambda r: (r["molecules"], r["contender"])):
+        print(
+            f"{run['contender']:>8} {run['molecules']:9d} {run['steps_per_s']:10.1f} {run['force_evals_per_s']:10.1f} "
+            f"{run['time_per_step_ms']:9.3f} {run['peak_rss_mb']:8.0f}"
+        )
+    for row in result["ratios"]:
+        parts = [f"{key} = {value:.3f}" for key, value in row.items() if key != "molecules"]
+        print(f"N = {row['molecules']}: " + ", ".join(parts))
+    print(f"wrote {args.output / 'bench.json'} and {args.output / 'bench.png'}")
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    from omm_axes.app.runs import OUTPUT_FILES, PropaneRun, run_propane
+
+    settings = PropaneRun(
+        cells=args.cells,
+        temperature=args.temperature,
+        density=args.density,
+        seed=args.seed,
+        cutoff=args.cutoff,
+        switch_distance=args.switch_distance if args.switch_distance > 0 else None,
+        image_sum=args.image_sum,
+        platform=args.platform,
+        integrator=args.integrator,
+        form=args.form,
+        correction=None if args.no_correction else "paper",
+        timestep_fs=args.timestep,
+        start_timestep_fs=args.start_timestep,
+        steps=args.steps,
+        report_interval=args.report_interval,
+    )
+    result = run_propane(settings, args.output, progress=_progress_printer(sys.stderr))
+    s, stats, found, paper = settings, result.statistics, result.diagnostics, result.extra["paper"]
+    switch = "none" if s.switch_distance is None else f"{s.switch_distance} nm"
+    integrator = "OpenMM VerletIntegrator + constraints" if s.integrator == "verlet" else f"{s.integrator} ({s.form})"
+    lines = [
+        f"propane: {result.molecules} molecules, T0 = {s.temperature} K, cutoff {s.cutoff} nm, switch {switch}"
+        + (", image sum" if s.image_sum else ""),
+        f"{integrator}, dt = {s.timestep_fs} fs, {s.steps} steps = {result.times[-1]:.4f} ps, "
+        f"platform {s.platform} ({result.extra['precision']} precision)",
+        f"  energy variation 100*(max-min)/|mean|       {stats['energy_variation_percent']:.3e} %"
+        + (f"   (paper: {paper['energy_variation_percent']:g} %)" if paper else ""),
+        f"  relative std of E                           {stats['relative_std']:.3e}",
+        f"  relative drift of E                         {stats['relative_drift_per_ps']:.3e} per ps",
+    ]
+    if s.integrator == "verlet":
+        lines.append(f"  max bond-length error (SETTLE)              {found['max_constraint_deviation']:.3e} nm")
+    else:
+        lines += [
+            f"  max |u_i.u_j - delta_ij| stored             {found['max_constraint_deviation']:.3e}"
+            + (f"   (paper: {paper['max_scalar_product_deviation']:g})" if paper else ""),
+            f"  max |u_i.u_j - delta_ij| before correction  {found['max_constraint_deviation_before_correction']:.3e}",
+        ]
+    lines.append(f"  final temperature {result.extra['temperature_final']:.1f} K; {result.steps_per_s:.0f} steps/s")
+    if args.output is not None:
+        lines.append(f"  wrote {args.output}/: {', '.join(OUTPUT_FILES)}")
+    print("\n".join(lines))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``omm-axes``; returns the exit status."""
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as stop:  # usage errors (already printed in one line) and --help
+        return int(stop.code or 0)
+    try:
+        return args.handler(args)
+    except (ValueError, FloatingPointError, OSError, RuntimeError) as error:
+        print(f"omm-axes {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"omm-axes {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,428 @@
+"""The principal-axis integrator: rigid bodies, a force backend, a form and a scheme.
+
+:class:`AxisDynamics` holds the state of all bodies as one flat float64 vector, so that the
+schemes of :mod:`omm_axes.core.schemes` can advance it; a *form* (Lagrangian or Hamiltonian)
+knows the layout of that vector, its time derivative, and the section-4 correction. Each
+step is: the scheme's force evaluations, the constraint deviation of the raw result, the
+correction, the deviation of what is stored.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from omm_axes.core import correction as corr
+from omm_axes.core import equations as eq
+from omm_axes.core.forms import FORMS, HamiltonianForm, scheme_options
+from omm_axes.core.rigidbody import RigidBody, RigidBodySet
+from omm_axes.core.schemes import PredictorCorrector, make_method
+from omm_axes.core.vectors import cross, row_dots
+from omm_axes.forces import ForceBackend, as_force_backend
+from omm_axes.units import BOLTZMANN, FEMTOSECOND, to_md, to_md_array
+
+__all__ = ["FORMS", "AxisDynamics", "RigidState"]
+
+
+@dataclass(frozen=True)
+class RigidState:
+    """Snapshot of the rigid-body state (copies; MD units).
+
+    Attributes
+    ----------
+    time : float
+        ps.
+    centers, center_velocities : ndarray, shape=(n_bodies, 3)
+        R (nm) and R-dot (nm/ps).
+    axes, axes_velocity : ndarray, shape=(n_bodies, 3, 3)
+        u_k as rows and u_k-dot (1/ps); non-dynamical axes completed to a right-handed frame.
+    axes_momenta : ndarray, shape=(n_bodies, 3, 3) or None
+        p_k (dalton nm^2/ps) in the Hamiltonian form, None in the Lagrangian form.
+    """
+
+    time: float
+    centers: NDArray[np.float64]
+    center_velocities: NDArray[np.float64]
+    axes: NDArray[np.float64]
+    axes_velocity: NDArray[np.float64]
+    axes_momenta: NDArray[np.float64] | None = None
+
+
+class AxisDynamics:
+    """Rigid-body molecular dynamics in principal-axis coordinates (Perram & Petersen).
+
+    Parameters
+    ----------
+    bodies : sequence of RigidBody
+        The molecules; each starts at its own reference configuration, at rest, until
+        :meth:`set_site_state` or :meth:`set_state` says otherwise.
+    forces : ForceBackend, callable or None
+        Site positions (n_sites, 3) nm -> (energy kJ/mol, forces (n_sites, 3) kJ/mol/nm).
+        None means no forces (free bodies).
+    method : {"paper", "rk5", "rk4"}
+        ``"paper"``: ``start_steps`` RK5 steps of ``start_timestep``, then a seventh-order
+        predictor-corrector at ``timestep``: Gear's for the second-order Lagrangian equations
+        (one force evaluation per step), Adams' for the first-order Hamiltonian form (see
+        :mod:`omm_axes.core.schemes`; ``method_options={"variant": "adams"}`` picks it for either).
+    timestep : float or Quantity
+        Step h (ps); default 2.1 fs as in the paper.
+    start_timestep : float or Quantity
+        Runge-Kutta start step h0 of the paper scheme (ps); default 0.52 fs.
+    start_steps : int
+        Number of start steps of the paper scheme (7).
+    form : {"lagrangian", "hamiltonian"}
+        Equations (3.11)-(3.14) or (3.17)-(3.21).
+    correction : {"paper", "exact", None}
+        Position correction after each step: (4.1)-(4.2), exact symmetric
+        orthonormalization, or none (for studies of the drift). In the Lagrangian form the
+        velocity correction (4.3)-(4.4) accompanies either.
+    method_options : dict, optional
+        Passed to the scheme (e.g. ``variant``, ``order``, ``corrector_iterations`` of the
+        predictor-corrector).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from omm_axes import AxisDynamics, RigidBody
+    >>> body = RigidBody.from_sites([1.0, 2.0, 3.0], [[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0.05]])
+    >>> dynamics = AxisDynamics([body], None, method="rk5", timestep=0.001)
+    >>> dynamics.step(10)
+    >>> dynamics.site_positions().shape
+    (3, 3)
+    """
+
+    def __init__(
+        self,
+        bodies: Sequence[RigidBody] | RigidBodySet,
+        forces: ForceBackend | Callable | None = None,
+        *,
+        method: str = "paper",
+        timestep: Any = 2.1 * FEMTOSECOND,
+        start_timestep: Any = 0.52 * FEMTOSECOND,
+        start_steps: int = 7,
+        form: str = "lagrangian",
+        correction: str | None = "paper",
+        method_options: dict[str, Any] | None = None,
+    ):
+        body_set = bodies if isinstance(bodies, RigidBodySet) else RigidBodySet(bodies)
+        backend = as_force_backend(forces)
+        timestep = to_md(timestep, "time", "timestep")
+        start_timestep = to_md(start_timestep, "time", "start_timestep")
+        if timestep <= 0 or start_timestep <= 0:
+            raise ValueError(
+                f"timesteps must be positive, got timestep={timestep} ps, start_timestep={start_timestep} ps"
+            )
+        if form not in FORMS:
+            raise ValueError(f"unknown form {form!r}; choose one of: {', '.join(FORMS)}")
+        if correction not in corr.CORRECTIONS:
+            raise ValueError(f"unknown correction {correction!r}; choose one of: 'paper', 'exact', None")
+        self.form = FORMS[form](body_set, backend)
+        options = scheme_options(method, form, method_options)
+        if options.get("variant") == "gear":
+            options["layout"] = self.form.second_order_layout
+        self._method_settings = dict(
+            name=method,
+            timestep=timestep,
+            start_timestep=start_timestep,
+            start_steps=int(start_steps),
+            **options,
+        )
+        self._method = make_method(**self._method_settings)  # validates the name and options
+        self.bodies = body_set
+        self.forces = backend
+        self.correction = correction
+        self._position_correction = corr.CORRECTIONS[correction]
+        self.time = 0.0
+        self.step_count = 0
+        self._reset_diagnostics()
+        b = body_set
+        self._y = self.form.from_velocities(
+            b.reference_centers.copy(),
+            np.zeros((b.n_bodies, 3)),
+            b.reference_axes.copy(),
+            np.zeros((b.n_bodies, 3, 3)),
+        )
+        self._potential_cache: tuple[int, float] | None = None
+        self._corrected_deviation: float | None = None
+        self._version = 0
+
+    # -- state ---------------------------------------------------------------------------
+
+    @property
+    def method(self) -> str:
+        return self._method.name
+
+    @property
+    def timestep(self) -> float:
+        """Step of the main scheme (ps)."""
+        return self._method.timestep
+
+    @property
+    def next_timestep(self) -> float:
+        """Size of the next step (ps): the start step during the paper scheme's Runge-Kutta start."""
+        return self._method.next_timestep
+
+    def _reset_diagnostics(self) -> None:
+        self._deviation_before = 0.0
+        self._max_deviation_before = 0.0
+        self._max_deviation = 0.0
+
+    def _set_y(self, y: NDArray, deviation: float | None = None) -> None:
+        """Store y; ``deviation`` is its constraint deviation if already measured."""
+        self._y = y
+        self._version += 1
+        self._max_deviation = max(self._max_deviation, self._stored_deviation() if deviation is None else deviation)
+
+    def _correct_positions(self, axes: NDArray, pairs: NDArray, gram: NDArray | None) -> NDArray:
+        """The position correction; the paper's measures the deviation it leaves, for :meth:`_set_y`."""
+        if self.correction == "paper":
+            axes, self._corrected_deviation = corr.correct_axes_to_round_off(axes, pairs, gram, return_deviation=True)
+            return axes
+        return self._position_correction(axes, pairs, gram)
+
+    def _stored_deviation(self) -> float:
+        _, _, axes, _ = self.form.unpack(self._y)
+        return corr.max_constraint_deviation(axes, self.form.pairs)
+
+    @property
+    def state(self) -> RigidState:
+        """A copy of the current rigid-body state."""
+        centers, second, axes, axes_second = (part.copy() for part in self.form.unpack(self._y))
+        center_velocities, axes_velocity = self.form.velocities(self._y)
+        momenta = axes_second if isinstance(self.form, HamiltonianForm) else None
+        return RigidState(self.time, centers, center_velocities.copy(), axes, axes_velocity.copy(), momenta)
+
+    def set_state(self, state: RigidState) -> None:
+        """Start from a rigid-body state (the scheme's history restarts; time is taken from ``state``)."""
+        n = self.bodies.n_bodies
+        arrays = [np.asarray(a, dtype=float) for a in (state.centers, state.center_velocities)]
+        axes = [np.asarray(a, dtype=float) for a in (state.axes, state.axes_velocity)]
+        if any(a.shape != (n, 3) for a in arrays) or any(a.shape != (n, 3, 3) for a in axes):
+            raise ValueError(f"state arrays must have shapes ({n}, 3) and ({n}, 3, 3) for {n} bodies")
+        if not all(np.all(np.isfinite(a)) for a in arrays + axes):
+            raise ValueError("state contains NaN or infinite values")
+        y = self.form.from_velocities(arrays[0], arrays[1], axes[0], axes[1])
+        if state.axes_momenta is not None and isinstance(self.form, HamiltonianForm):
+            centers, momentum, axes_, _ = self.form.unpack(y)
+            y = self.form.pack(centers, momentum, axes_, np.asarray(state.axes_momenta, dtype=float))
+        self._restart(self.form.correct(y, corr.orthonormalize_axes), float(state.time))
+
+    def set_site_state(self, positions: Any, velocities: Any = None) -> None:
+        """Start from site positions (and velocities), projected onto rigid motion.
+
+        Parameters
+        ----------
+        positions : array_like or Quantity, shape=(n_sites, 3)
+            Site positions (nm), sites in the order the bodies were given.
+        velocities : array_like or Quantity, shape=(n_sites, 3), optional
+            Site velocities (nm/ps); zero if omitted.
+
+        The projection is the mass-weighted least-squares rigid motion
+        (:meth:`RigidBodySet.project_site_state`). The scheme's history restarts (the paper
+        scheme begins again with its Runge-Kutta start); time and step count are kept.
+        """
+        n_sites = self.bodies.n_sites
+        positions = to_md_array(positions, "length", "positions")
+        velocities = None if velocities is None else to_md_array(velocities, "velocity", "velocities")
+        for name, array in (("positions", positions), ("velocities", velocities)):
+            if array is None:
+                continue
+            if array.shape != (n_sites, 3):
+                raise ValueError(f"{name} must have shape ({n_sites}, 3), got {array.shape}")
+            if not np.all(np.isfinite(array)):
+                bad = int(np.flatnonzero(~np.all(np.isfinite(array), axis=1))[0])
+                raise ValueError(f"{name} must be finite; site {bad} is {array[bad].tolist()}")
+        centers, axes, center_velocities, axes_velocity = self.bodies.project_site_state(positions, velocities)
+        y = self.form.from_velocities(centers, center_velocities, axes, axes_velocity)
+        self._restart(self.form.correct(y, corr.orthonormalize_axes), self.time)
+
+    def _restart(self, y: NDArray, time: float) -> None:
+        self._method = make_method(**self._method_settings)
+        self.time = time
+        self._reset_diagnostics()
+        self._set_y(y)
+
+    @property
+    def variant(self) -> str | None:
+        """The predictor-corrector's variant ("gear" or "adams"), None for a Runge-Kutta scheme."""
+        return self._method.variant if isinstance(self._method, PredictorCorrector) else None
+
+    @property
+    def history_layout(self) -> str:
+        """Layout of the scheme's history vectors: ``"state"`` (like y) or ``"positions"`` (like (R, U))."""
+        return self._method.history_layout if isinstance(self._method, PredictorCorrector) else "state"
+
+    def checkpoint(self) -> dict[str, Any]:
+        """Everything needed to continue bit-identically: state, scheme history, time, counters.
+
+        Arrays hold only the informative components (:meth:`Form.compact`), at most 6 numbers
+        per site per vector, so that they fit the per-particle storage of an OpenMM checkpoint.
+        """
+        history = self._method.get_state(copy=False)  # compact() copies
+        layout = self.history_layout
+        return {
+            "time": self.time,
+            "step_count": self.step_count,
+            "state": self.form.compact(self._y),
+            "steps_taken": history.get("steps_taken", 0),
+            "variant": self.variant,
+            "start_derivatives": [self.form.compact(d, layout) for d in history.get("start_derivatives", [])],
+            "nordsieck": None if history.get("nordsieck") is None else self.form.compact(history["nordsieck"], layout),
+            "max_deviation": self._max_deviation,
+            "max_deviation_before": self._max_deviation_before,
+            "force_evaluations": self.form.force_evaluations,
+        }
+
+    def restore(self, checkpoint: dict[str, Any]) -> None:
+        """Continue from :meth:`checkpoint` output (of a dynamics with the same bodies, form and scheme)."""
+        state = np.asarray(checkpoint["state"], dtype=float)
+        if state.shape != (self.form.compact_size(),):
+            raise ValueError("the checkpoint does not match these bodies (different number of degrees of freedom)")
+        if checkpoint.get("variant", self.variant) != self.variant:
+            raise ValueError(
+                f"the checkpoint was made with the {checkpoint['variant']} scheme, this dynamics uses "
+                f"{self.variant}: make it with method_options={{'variant': {checkpoint['variant']!r}}}"
+            )
+        method = make_method(**self._method_settings)
+        layout = self.history_layout
+        nordsieck = checkpoint.get("nordsieck")
+        method.set_state(
+            {
+                "steps_taken": int(checkpoint.get("steps_taken", 0)),
+                "start_derivatives": [
+                    self.form.expand(np.asarray(d), layout) for d in checkpoint.get("start_derivatives", [])
+                ],
+                "nordsieck": None if nordsieck is None else self.form.expand(np.asarray(nordsieck), layout),
+            }
+        )
+        self._method = method
+        self.time = float(checkpoint["time"])
+        self.step_count = int(checkpoint["step_count"])
+        self._y = self.form.complete(self.form.expand(state))
+        self._version += 1
+        self._deviation_before = 0.0
+        self._max_deviation = float(checkpoint.get("max_deviation", 0.0))
+        self._max_deviation_before = float(checkpoint.get("max_deviation_before", 0.0))
+        self.form.force_evaluations = int(checkpoint.get("force_evaluations", 0))
+
+    def site_positions(self) -> NDArray[np.float64]:
+        """Site positions r_i = R + sum_k x_ik u_k (2.14), shape (n_sites, 3), nm."""
+        centers, _, axes, _ = self.form.unpack(self._y)
+        return self.bodies.site_positions(centers, axes)
+
+    def site_velocities(self) -> NDArray[np.float64]:
+        """Site velocities v_i = R-dot + sum_k x_ik u_k-dot, shape (n_sites, 3), nm/ps."""
+        return self.bodies.site_velocities(*self.form.velocities(self._y))
+
+    # -- stepping ------------------------------------------------------------------------
+
+    def step(self, steps: int = 1, progress: Callable[[int, int], None] | None = None) -> None:
+        """Advance ``steps`` steps: integrate, measure the raw deviation, correct, store.
+
+        ``progress(done, steps)`` is called after each step if given.
+        """
+        steps = int(steps)
+        if steps < 0:
+            raise ValueError(f"steps must be non-negative, got {steps}")
+        pairs = self.form.pairs
+        for done in range(1, steps + 1):
+            h = self._method.next_timestep
+            try:
+                raw = self._method.advance(self.form.derivative, self._y)
+                # One reduction instead of an elementwise test: the sum is NaN or inf if any entry is.
+                if not math.isfinite(raw.sum()):
+                    raise FloatingPointError(
+                        f"the state became non-finite at step {self.step_count + 1} (t = {self.time:.6g} ps); "
+                        "reduce the timestep or check the forces"
+                    )
+            except BaseException:
+                # The scheme updates its history in place: start it afresh from the stored state
+                # (also after an interrupt inside a force evaluation).
+                self._method = make_method(**self._method_settings)
+                raise
+            _, _, raw_axes, _ = self.form.unpack(raw)
+            gram = row_dots(raw_axes, raw_axes)
+            self._deviation_before = corr.max_constraint_deviation(raw_axes, pairs, gram)
+            self._max_deviation_before = max(self._max_deviation_before, self._deviation_before)
+            self._corrected_deviation = None
+            correction = None if self._position_correction is None else self._correct_positions
+            corrected = self.form.correct(raw, correction, gram)
+            self._method.accept(corrected)
+            self.time += h
+            self.step_count += 1
+            self._set_y(corrected, self._corrected_deviation)
+            if progress is not None:
+                progress(done, steps)
+
+    # -- observables ---------------------------------------------------------------------
+
+    def potential_energy(self) -> float:
+        """Potential energy at the stored state (kJ/mol); one backend call, cached per state."""
+        if self._potential_cache is None or self._potential_cache[0] != self._version:
+            energy, _ = self.forces.compute(self.site_positions())
+            self._potential_cache = (self._version, float(energy))
+        return self._potential_cache[1]
+
+    def kinetic_energies(self) -> dict[str, float]:
+        """Kinetic energy (3.6), translational, rotational and their sum, kJ/mol; no force evaluation."""
+        center_velocities, axes_velocity = self.form.velocities(self._y)
+        translational = float(eq.translational_kinetic_energy(self.bodies.masses, center_velocities).sum())
+        rotational = float(eq.rotational_kinetic_energy(axes_velocity, self.bodies.lambdas).sum())
+        return {
+            "kinetic_translational": translational,
+            "kinetic_rotational": rotational,
+            "kinetic": translational + rotational,
+        }
+
+    def energies(self) -> dict[str, float]:
+        """Kinetic (3.6), split into translational and rotational, potential and total energy, kJ/mol."""
+        result = self.kinetic_energies()
+        potential = self.potential_energy()
+        result["potential"] = potential
+        result["total"] = result["kinetic"] + potential
+        if isinstance(self.form, HamiltonianForm):
+            result["hamiltonian"] = self.form.hamiltonian_kinetic(self._y) + potential
+        return result
+
+    def temperature(self, removed_degrees_of_freedom: int = 3) -> float:
+        """Instantaneous temperature 2 T / (n_dof k_B), K; by default 3 dof of total momentum removed."""
+        dof = self.bodies.degrees_of_freedom - removed_degrees_of_freedom
+        return 2.0 * self.kinetic_energies()["kinetic"] / (dof * BOLTZMANN)
+
+    def linear_momentum(self) -> NDArray[np.float64]:
+        """Total linear momentum sum_b m_b R-dot_b (dalton nm/ps)."""
+        center_velocities, _ = self.form.velocities(self._y)
+        return self.bodies.masses @ center_velocities
+
+    def angular_momentum(self) -> NDArray[np.float64]:
+        """Total angular momentum about the origin, sum_b (m_b R_b x R-dot_b + L_b) (dalton nm^2/ps)."""
+        centers, _, axes, _ = self.form.unpack(self._y)
+        center_velocities, axes_velocity = self.form.velocities(self._y)
+        orbital = cross(centers, center_velocities) * self.bodies.masses[:, None]
+        spin = eq.angular_momentum(axes, axes_velocity, self.bodies.lambdas)
+        return (orbital + spin).sum(axis=0)
+
+    def diagnostics(self) -> dict[str, float | int | str]:
+        """Constraint deviations (stored, and before the correction; last step and maximum so far) and counters.
+
+        ``constraint_deviation`` is max |u_i.u_j - delta_ij| over bodies and pairs of dynamical
+        axes for the stored state; ``..._before_correction`` is the same for the scheme's raw
+        result of the last step (the integrator's own error).
+        """
+        return {
+            "constraint_deviation": self._stored_deviation(),
+            "constraint_deviation_before_correction": self._deviation_before,
+            "max_constraint_deviation": self._max_deviation,
+            "max_constraint_deviation_before_correction": self._max_deviation_before,
+            "force_evaluations": self.form.force_evaluations,
+            "steps": self.step_count,
+            "time_ps": self.time,
+            "method": self.method,
+            "variant": self.variant,
+            "form": self.form.name,
+        }

@@ -1,0 +1,452 @@
+"""``AxisIntegrator``: the principal-axis integrator as a drop-in for ``openmm.app.Simulation``.
+
+Swap one line of an ordinary OpenMM script::
+
+    integrator = omm_axes.AxisIntegrator(2.1*femtoseconds, method="paper")  # was VerletIntegrator(2.1*femtoseconds)
+    simulation = Simulation(topology, system, integrator, platform)
+
+How it works. ``AxisIntegrator`` is an ``openmm.CustomIntegrator`` whose ``step`` is done in
+Python: on the first call it finds its Context (automatically; ``bind(context)`` does it
+explicitly), takes the rigid bodies from the System's constraint clusters
+(:func:`~omm_axes.openmm.system.bodies_from_system`) and drives an
+:class:`~omm_axes.core.dynamics.AxisDynamics` whose forces come from that same Context, on its
+platform. After every ``step`` the Context holds the true site positions and velocities, its
+time and step count have advanced exactly as a ``VerletIntegrator``'s would, so every reporter
+sees true values; ``computeSystemTemperature`` counts 6 degrees of freedom per non-linear
+body, 5 per linear body, 3 per free particle, minus 3 with a ``CMMotionRemover``.
+
+Whatever state the Context holds when a ``step`` begins, if it is not what this integrator
+wrote (``setPositions``, ``setVelocitiesToTemperature``, a minimization, ``loadState``), it is
+first constrained by OpenMM's own solver (``applyConstraints``, ``applyVelocityConstraints`` at
+the integrator's constraint tolerance) and then projected onto rigid motion, so that this
+integrator and OpenMM's constrained integrators start from the same state; the scheme's history
+starts again.
+
+Checkpoints. The integrator keeps its exact state and its scheme's history (the Runge-Kutta
+start values or the predictor-corrector's Nordsieck vector) in per-particle variables of the
+CustomIntegrator, which OpenMM writes into checkpoints: ``simulation.saveCheckpoint`` /
+``loadCheckpoint`` continue a run bit-identically on the same platform (on the CPU platform with
+one thread: with several, OpenMM's own force summation order varies between calls).
+
+The paper scheme and OpenMM's step. One ``step`` is always one step of the integrator's step
+size h, so that time and step count match a ``VerletIntegrator``. The Runge-Kutta start therefore
+uses ``start_substeps`` RK5 substeps of h / ``start_substeps`` per step (4: 0.525 fs at 2.1 fs,
+the paper's 0.52 fs) for ``start_intervals`` steps (2: 8 start values, the paper uses 7 + the
+initial one), then the seventh-order predictor-corrector at h.
+
+What OpenMM cannot see. The dynamics live in Python: stepping this integrator from C++ (inside a
+``CompoundIntegrator``, or a copy made by an XML round trip) cannot work. Its OpenMM-side program
+therefore sets all velocities to 1e200, so that kinetic energies become infinite (a
+``StateDataReporter`` stops with "Energy is infinite"), and the next Python ``step`` raises.
+Copying or pickling the integrator raises TypeError.
+"""
+
+from __future__ import annotations
+
+import gc
+import weakref
+from typing import Any
+
+import numpy as np
+import openmm
+import openmm.unit as unit
+
+from omm_axes.core.correction import CORRECTIONS
+from omm_axes.core.dynamics import AxisDynamics
+from omm_axes.core.forms import FORMS, scheme_options
+from omm_axes.core.rigidbody import RigidBody
+from omm_axes.core.schemes import METHODS, PredictorCorrector
+from omm_axes.openmm.forces import OpenMMForces
+from omm_axes.openmm.system import SystemBodies, bodies_from_system
+from omm_axes.units import BOLTZMANN, to_md
+
+__all__ = ["AxisIntegrator"]
+
+_NATIVE = "axes_native_steps"
+_SERIAL = "axes_serial"
+_STEPS_TAKEN = "axes_steps_taken"
+_N_HISTORY = "axes_history_rows"
+_HAS_NORDSIECK = "axes_has_nordsieck"
+_MAX_DEVIATION = "axes_max_deviation"
+_MAX_DEVIATION_BEFORE = "axes_max_deviation_before"
+_FORCE_EVALUATIONS = "axes_force_evaluations"
+_STORE = "axes_store{}"
+_BODY_COORDINATES = "axes_body_coordinates"  # x_ik of every site
+_LAMBDAS = "axes_lambdas"  # lambda_k of each body, on its first site
+_EXACT_ROUND_TRIP = {"Reference", "CPU"}  # platforms that return positions exactly as set
+
+
+class _PermutedForces:
+    """A Context's forces for sites ordered body by body (particles of a body may be scattered)."""
+
+    def __init__(self, backend: OpenMMForces, order: np.ndarray):
+        self.backend = backend
+        self.order = order
+        self._positions = np.empty((order.size, 3))
+
+    def compute(self, positions: np.ndarray) -> tuple[float, np.ndarray]:
+        self._positions[self.order] = positions
+        energy, forces = self.backend.compute(self._positions)
+        return energy, forces[self.order]
+
+    def compute_forces(self, positions: np.ndarray) -> np.ndarray:
+        self._positions[self.order] = positions
+        return self.backend.compute_forces(self._positions)[self.order]
+
+
+class AxisIntegrator(openmm.CustomIntegrator):
+    """Rigid-body dynamics in principal-axis coordinates (Perram & Petersen) for ``openmm.app.Simulation``.
+
+    Parameters
+    ----------
+    timestep : float or Quantity
+        Step size h (ps, or a time quantity), as for ``VerletIntegrator``.
+    method : {"paper", "rk5", "rk4"}
+        ``"paper"``: RK5 start, then the seventh-order predictor-corrector (Gear's in the
+        Lagrangian form, one force evaluation per step; see :mod:`omm_axes.core.schemes`).
+    form : {"lagrangian", "hamiltonian"}
+        Equations (3.11)-(3.14) or (3.17)-(3.21).
+    correction : {"paper", "exact", None}
+        Section-4 correction after every step ((4.1)-(4.4)), exact orthonormalization, or none.
+    bodies : sequence of sequences of int, optional
+        Explicit rigid groups of particles; by default the constraint clusters of the System.
+    start_substeps, start_intervals : int
+        RK5 start of the paper scheme: substeps of h / start_substeps for start_intervals steps.
+    constraint_tolerance : float
+        Tolerance of OpenMM's constraint solver when a foreign state is first made rigid.
+    method_options : dict, optional
+        Passed to the scheme (e.g. ``{"variant": "adams", "corrector_iterations": 2}``).
+
+    Examples
+    --------
+    >>> from openmm import unit
+    >>> integrator = AxisIntegrator(2.1 * unit.femtoseconds, method="paper")
+    >>> integrator.getStepSize()
+    Quantity(value=0.0021, unit=picosecond)
+    """
+
+    def __init__(
+        self,
+        timestep: Any,
+        method: str = "paper",
+        *,
+        form: str = "lagrangian",
+        correction: str | None = "paper",
+        bodies: Any = None,
+        start_substeps: int = 4,
+        start_intervals: int = 2,
+        constraint_tolerance: float = 1e-10,
+        method_options: dict[str, Any] | None = None,
+    ):
+        h = to_md(timestep, "time", "timestep")
+        if h <= 0:
+            raise ValueError(f"timestep must be positive, got {h} ps")
+        if method not in METHODS:
+            raise ValueError(f"unknown method {method!r}; choose one of: {', '.join(METHODS)}")
+        if form not in FORMS:
+            raise ValueError(f"unknown form {form!r}; choose one of: {', '.join(FORMS)}")
+        if correction not in CORRECTIONS:
+            raise ValueError(f"unknown correction {correction!r}; choose one of: 'paper', 'exact', None")
+        if int(start_substeps) < 1 or int(start_intervals) < 1:
+            raise ValueError("start_substeps and start_intervals must be at least 1")
+        options = scheme_options(method, form, method_options)
+        self._settings = dict(
+            method=method,
+            timestep=h,
+            start_timestep=h / int(start_substeps),
+            start_steps=int(start_substeps) * int(start_intervals),
+            form=form,
+            correction=correction,
+            method_options=options,
+        )
+        # Validate everything before anything is built (the scheme raises on bad options).
+        probe = METHODS[method](
+            h, start_timestep=h / int(start_substeps), start_steps=self._settings["start_steps"], **options
+        )
+        history_rows = probe.history_rows if isinstance(probe, PredictorCorrector) else 0
+        # Per particle, the compact state holds at most 6 numbers (two Vec3 variables), a history
+        # row 6 too, or 3 for a history of positions only (Gear's).
+        self._row_slots = 1 if isinstance(probe, PredictorCorrector) and probe.history_layout == "positions" else 2
+        super().__init__(h)
+        self.setConstraintTolerance(float(constraint_tolerance))
+        for name in (
+            _NATIVE,
+            _SERIAL,
+            _STEPS_TAKEN,
+            _N_HISTORY,
+            _HAS_NORDSIECK,
+            _MAX_DEVIATION,
+            _MAX_DEVIATION_BEFORE,
+            _FORCE_EVALUATIONS,
+        ):
+            self.addGlobalVariable(name, 0.0)
+        self._n_store = 2 + self._row_slots * history_rows
+        for k in range(self._n_store):
+            self.addPerDofVariable(_STORE.format(k), 0.0)
+        # The bodies' shapes, so that a restored run uses them bit for bit.
+        self.addPerDofVariable(_BODY_COORDINATES, 0.0)
+        self.addPerDofVariable(_LAMBDAS, 0.0)
+        # Run only if OpenMM steps this integrator itself: make that impossible to miss.
+        self.addComputeGlobal(_NATIVE, f"{_NATIVE} + 1")
+        self.addComputePerDof("v", "1e200")
+        self._groups = None if bodies is None else [list(map(int, group)) for group in bodies]
+        self._context_ref: weakref.ReferenceType | None = None
+        self._dynamics: AxisDynamics | None = None
+        self._system_bodies = None
+        self._serial: float | None = None
+        self._written: tuple[np.ndarray, np.ndarray] | None = None
+
+    # -- copying is refused: the Python state cannot travel -------------------------------------
+
+    def __copy__(self):
+        raise TypeError("AxisIntegrator cannot be copied or serialized: its dynamics run in Python; make a new one")
+
+    __deepcopy__ = __getstate__ = __reduce__ = __reduce_ex__ = lambda self, *args: self.__copy__()  # noqa: E731
+
+    # -- binding -----------------------------------------------------------------------------------
+
+    def bind(self, context: openmm.Context) -> None:
+        """Attach to ``context`` (done automatically on the first ``step``)."""
+        if context.getIntegrator() is not self:
+            raise ValueError("this context was built with another integrator")
+        self._context_ref = weakref.ref(context)
+        self._dynamics = None
+        self._serial = None
+
+    def _context(self) -> openmm.Context:
+        self._check_not_stepped_natively()
+        context = None if self._context_ref is None else self._context_ref()
+        if context is None:
+            for referrer in gc.get_referrers(self):
+                if isinstance(referrer, openmm.Context) and referrer.getIntegrator() is self:
+                    self.bind(referrer)
+                    context = referrer
+                    break
+        if context is None:
+            raise RuntimeError(
+                "AxisIntegrator is not attached to a Context; create one with Simulation(...) or "
+                "openmm.Context(system, integrator), or call integrator.bind(context)"
+            )
+        return context
+
+    def _build(self, context: openmm.Context, positions: np.ndarray, shapes_from_checkpoint: bool = False) -> None:
+        system = context.getSystem()
+        self._system_bodies = bodies_from_system(system, positions, self._groups)
+        if shapes_from_checkpoint:
+            self._system_bodies = self._stored_shapes(self._system_bodies)
+        backend = OpenMMForces(None, context=context)
+        forces = backend if self._system_bodies.identity_order else _PermutedForces(backend, self._system_bodies.order)
+        settings = dict(self._settings)
+        self._dynamics = AxisDynamics(
+            self._system_bodies.bodies,
+            forces,
+            method=settings.pop("method"),
+            timestep=settings.pop("timestep"),
+            start_timestep=settings.pop("start_timestep"),
+            start_steps=settings.pop("start_steps"),
+            **settings,
+        )
+        self._exact_round_trip = context.getPlatform().getName() in _EXACT_ROUND_TRIP
+        self._shapes_stored = False
+
+    def _store_shapes(self) -> None:
+        bodies, order = self._system_bodies.bodies, self._system_bodies.order
+        coordinates = np.zeros((order.size, 3))
+        lambdas = np.zeros((order.size, 3))
+        coordinates[order] = np.concatenate([body.body_coordinates for body in bodies])
+        first_sites = order[self._dynamics.bodies.site_start]
+        lambdas[first_sites] = np.array([body.lambdas for body in bodies])
+        self.setPerDofVariableByName(_BODY_COORDINATES, coordinates)
+        self.setPerDofVariableByName(_LAMBDAS, lambdas)
+        self._shapes_stored = True
+
+    def _stored_shapes(self, found):
+        """The bodies of ``found`` with the shapes a checkpoint carries (same clusters, same order)."""
+        coordinates = np.asarray(self.getPerDofVariableByName(_BODY_COORDINATES))[found.order]
+        lambdas = np.asarray(self.getPerDofVariableByName(_LAMBDAS))[found.order]
+        bodies, start = [], 0
+        for body in found.bodies:
+            stop = start + body.n_sites
+            bodies.append(RigidBody.from_principal_frame(body.masses, lambdas[start], coordinates[start:stop]))
+            start = stop
+        return SystemBodies(bodies, found.order, found.n_particles, found.removed_degrees_of_freedom)
+
+    # -- state exchange with the Context ---------------------------------------------------------
+
+    def _read(self, context: openmm.Context) -> tuple[np.ndarray, np.ndarray, openmm.State]:
+        state = context.getState(getPositions=True, getVelocities=True)
+        return state.getPositions(asNumpy=True)._value, state.getVelocities(asNumpy=True)._value, state
+
+    def _check_not_stepped_natively(self) -> None:
+        if self.getGlobalVariableByName(_NATIVE) != 0:
+            raise RuntimeError(
+                "this AxisIntegrator was stepped by OpenMM itself (inside a CompoundIntegrator, or an XML copy); "
+                "its rigid-body dynamics run in Python, so that state is invalid: use it directly in a Simulation"
+            )
+
+    def _synchronize(self, context: openmm.Context) -> float:
+        """Take up whatever changed in the Context since the last write; returns the Context's time (ps)."""
+        self._check_not_stepped_natively()
+        positions, velocities, state = self._read(context)
+        serial = self.getGlobalVariableByName(_SERIAL)
+        restoring = serial != self._serial and serial > 0
+        if self._dynamics is None:
+            self._build(context, positions, shapes_from_checkpoint=restoring)
+        if restoring:
+            self._restore(context)
+        elif (
+            serial != self._serial
+            or self._written is None
+            or not (np.array_equal(positions, self._written[0]) and np.array_equal(velocities, self._written[1]))
+        ):
+            self._project(context)
+        return state.getTime().value_in_unit(unit.picosecond)  # neither restoring nor projecting changes it
+
+    def _project(self, context: openmm.Context) -> None:
+        """Make the Context's state rigid with OpenMM's solver, then project it onto rigid motion."""
+        tolerance = self.getConstraintTolerance()
+        if context.getSystem().getNumConstraints():
+            context.applyConstraints(tolerance)
+            context.applyVelocityConstraints(tolerance)
+        positions, velocities, state = self._read(context)
+        order = self._system_bodies.order
+        dynamics = self._dynamics
+        dynamics.set_site_state(positions[order], velocities[order])
+        dynamics.time = state.getTime().value_in_unit(unit.picosecond)
+        dynamics.step_count = context.getStepCount()
+        # The Context shows the rigid start at once (reporters, getState before the first step).
+        self._write(context, dynamics.time, dynamics.step_count)
+
+    def _store(self, context: openmm.Context) -> None:
+        """Write the state and the history into the CustomIntegrator's variables (they go into checkpoints)."""
+        if not self._shapes_stored:
+            self._store_shapes()
+        checkpoint = self._dynamics.checkpoint()
+        history = checkpoint["nordsieck"] if checkpoint["nordsieck"] is not None else checkpoint["start_derivatives"]
+        n_particles = self._system_bodies.n_particles
+        slot = 0
+        for vector, slots in [(checkpoint["state"], 2)] + [(row, self._row_slots) for row in history]:
+            padded = np.zeros(3 * slots * n_particles)
+            padded[: vector.size] = vector
+            for part in padded.reshape(slots, n_particles, 3):
+                self.setPerDofVariableByName(_STORE.format(slot), part)
+                slot += 1
+        self.setGlobalVariableByName(_STEPS_TAKEN, checkpoint["steps_taken"])
+        self.setGlobalVariableByName(_N_HISTORY, len(history))
+        self.setGlobalVariableByName(_HAS_NORDSIECK, 1.0 if checkpoint["nordsieck"] is not None else 0.0)
+        self.setGlobalVariableByName(_MAX_DEVIATION, checkpoint["max_deviation"])
+        self.setGlobalVariableByName(_MAX_DEVIATION_BEFORE, checkpoint["max_deviation_before"])
+        self.setGlobalVariableByName(_FORCE_EVALUATIONS, checkpoint["force_evaluations"])
+
+    def _restore(self, context: openmm.Context) -> None:
+        """Continue from the state a checkpoint put into the integrator's variables."""
+        form = self._dynamics.form
+
+        def vector(first: int, slots: int, size: int) -> np.ndarray:
+            parts = [np.asarray(self.getPerDofVariableByName(_STORE.format(first + j))).ravel() for j in range(slots)]
+            return np.concatenate(parts)[:size]
+
+        rows = int(self.getGlobalVariableByName(_N_HISTORY))
+        row_size = form.compact_size(self._dynamics.history_layout)
+        history = [vector(2 + k * self._row_slots, self._row_slots, row_size) for k in range(rows)]
+        has_nordsieck = self.getGlobalVariableByName(_HAS_NORDSIECK) > 0
+        state = context.getState()
+        self._dynamics.restore(
+            {
+                "time": state.getTime().value_in_unit(unit.picosecond),
+                "step_count": context.getStepCount(),
+                "state": vector(0, 2, form.compact_size()),
+                "steps_taken": int(self.getGlobalVariableByName(_STEPS_TAKEN)),
+                "start_derivatives": [] if has_nordsieck else history,
+                "nordsieck": np.array(history) if has_nordsieck else None,
+                "max_deviation": self.getGlobalVariableByName(_MAX_DEVIATION),
+                "max_deviation_before": self.getGlobalVariableByName(_MAX_DEVIATION_BEFORE),
+                "force_evaluations": int(self.getGlobalVariableByName(_FORCE_EVALUATIONS)),
+            }
+        )
+        self._serial = self.getGlobalVariableByName(_SERIAL)
+        positions, velocities, _ = self._read(context)
+        self._written = (positions, velocities)
+
+    def _write(self, context: openmm.Context, time: float, step_count: int) -> None:
+        dynamics = self._dynamics
+        order = self._system_bodies.order
+        positions = np.empty((order.size, 3))
+        velocities = np.empty((order.size, 3))
+        positions[order] = dynamics.site_positions()
+        velocities[order] = dynamics.site_velocities()
+        context.setPositions(positions)
+        context.setVelocities(velocities)
+        context.setTime(time)
+        context.setStepCount(step_count)
+        self._store(context)
+        self._serial = (self._serial or 0.0) + 1.0
+        self.setGlobalVariableByName(_SERIAL, self._serial)
+        if self._exact_round_trip:
+            self._written = (positions, velocities)
+        else:
+            read_positions, read_velocities, _ = self._read(context)
+            self._written = (read_positions, read_velocities)
+
+    # -- the OpenMM protocol ------------------------------------------------------------------------
+
+    def step(self, steps: int) -> None:
+        """Advance ``steps`` steps of the step size; time and step count advance as for VerletIntegrator."""
+        steps = int(steps)
+        if steps < 0:
+            raise ValueError(f"steps must be non-negative, got {steps}")
+        context = self._context()
+        time = self._synchronize(context)
+        dynamics = self._dynamics
+        h = self.getStepSize().value_in_unit(unit.picosecond)
+        step_count = context.getStepCount()
+        try:
+            for _ in range(steps):
+                substeps = max(1, int(round(h / dynamics.next_timestep)))
+                dynamics.step(substeps)
+                time += h
+                step_count += 1
+        except BaseException:
+            # The force evaluations left their trial positions in the Context: show the last
+            # stored state instead, so that going on starts from it (at the time it has reached).
+            dynamics.step_count = step_count
+            self._write(context, dynamics.time, step_count)
+            raise
+        dynamics.time, dynamics.step_count = time, step_count
+        self._write(context, time, step_count)
+
+    def computeSystemTemperature(self) -> unit.Quantity:  # noqa: N802 (OpenMM's protocol)
+        """Instantaneous temperature with the rigid bodies' degrees of freedom (used by StateDataReporter)."""
+        kinetic = self.kinetic_energies()["kinetic"]
+        return 2.0 * kinetic / (self.degrees_of_freedom * BOLTZMANN) * unit.kelvin
+
+    # -- the package's own API -----------------------------------------------------------------------
+
+    @property
+    def dynamics(self) -> AxisDynamics:
+        """The underlying engine (after the first ``step`` or :meth:`prepare`)."""
+        if self._dynamics is None:
+            self.prepare()
+        return self._dynamics
+
+    def prepare(self) -> None:
+        """Find the bodies and take the Context's state now rather than at the first ``step``."""
+        self._synchronize(self._context())
+
+    @property
+    def degrees_of_freedom(self) -> int:
+        """6 per non-linear body, 5 per linear body, 3 per free particle, minus 3 with a CMMotionRemover."""
+        return self.dynamics.bodies.degrees_of_freedom - self._system_bodies.removed_degrees_of_freedom
+
+    def kinetic_energies(self) -> dict[str, float]:
+        """Translational, rotational and total kinetic energy of the bodies (kJ/mol)."""
+        self._synchronize(self._context())
+        return self._dynamics.kinetic_energies()
+
+    def diagnostics(self) -> dict[str, Any]:
+        """Constraint deviation (stored and before the correction), kinetic energy split, counters."""
+        self._synchronize(self._context())
+        result = dict(self._dynamics.diagnostics())
+        result.update(self._dynamics.kinetic_energies())
+        result["temperature"] = self.computeSystemTemperature().value_in_unit(unit.kelvin)
+        return result

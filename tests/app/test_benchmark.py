@@ -1,0 +1,61 @@
+"""The benchmark runs on a tiny size and reports what it measured (it does not judge speed)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from omm_axes.app.benchmark import _slopes, markdown, run_benchmark
+from omm_axes.app.cli import main
+
+
+def test_benchmark_on_a_tiny_system(tmp_path, capsys):
+    assert main(["bench", "--molecules", "16", "--contenders", "force", "verlet", "paper", "rk4", "numpy",
+                 "--repetitions", "1", "--seconds", "0.05", "--platform", "Reference",
+                 "--output", str(tmp_path)]) == 0  # fmt: skip
+    result = json.loads((tmp_path / "bench.json").read_text())
+    assert (tmp_path / "bench.png").stat().st_size > 1000
+    runs = {run["contender"]: run for run in result["runs"]}
+    # Counted, not assumed: Gear's predictor-corrector makes one force evaluation per step, RK4 four.
+    expected = {"force": 1, "verlet": 1, "paper": 1, "rk4": 4, "numpy": 1}
+    assert set(runs) == set(expected)
+    for name, run in runs.items():
+        assert run["molecules"] == 16 and run["steps_per_s"] > 0 and run["peak_rss_mb"] > 0
+        assert run["evaluations_per_step"] == expected[name]
+        assert run["force_evals_per_s"] == pytest.approx(run["steps_per_s"] * expected[name])
+    assert runs["numpy"]["platform"] == "NumPy" and runs["paper"]["platform"] == "Reference"
+    (ratios,) = result["ratios"]
+    assert ratios["paper_over_verlet_steps_per_s"] > 0
+    assert "paper" in capsys.readouterr().out
+
+
+def test_bad_benchmark_requests():
+    with pytest.raises(ValueError, match="unknown contenders"):
+        run_benchmark([16], ["lammps"])
+    assert main(["bench", "--platform", "Metal", "--molecules", "16"]) == 2
+
+
+def test_slopes_of_time_per_step():
+    runs = [
+        {"contender": "paper", "molecules": n, "time_per_step_ms": t}
+        for n, t in ((1000, 2.0), (8000, 16.0), (64000, 512.0))
+    ]
+    slopes = _slopes(runs)
+    assert [(s["from_molecules"], s["to_molecules"]) for s in slopes] == [(1000, 8000), (8000, 64000)]
+    assert [s["slope"] for s in slopes] == pytest.approx([1.0, 5 / 3])
+    table = markdown({"runs": [], "ratios": [], "slopes": slopes, "settings": {"platform": "CPU"}})
+    assert "| paper | 8000 | 64000 | 1.67 |" in table
+
+
+def test_peak_memory_of_a_child_is_its_own():
+    """A child started from a large parent reports its own peak, not the parent's inherited one."""
+    import subprocess
+    import sys
+
+    ballast = bytearray(300 * 2**20)
+    ballast[::4096] = b"x" * len(ballast[::4096])  # touch every page: resident
+    code = "from omm_axes.app.benchmark import peak_rss_mb; print(peak_rss_mb())"
+    child = float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout)
+    assert 10 < child < 250
+    del ballast

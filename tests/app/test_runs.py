@@ -1,0 +1,81 @@
+"""Complete runs: energy statistics, both backends, both integrators, the output folder."""
+
+from __future__ import annotations
+
+import json
+
+import mdtraj
+import numpy as np
+import openmm
+import pytest
+
+from omm_axes.app.runs import ENERGY_COLUMNS, OUTPUT_FILES, PropaneRun, energy_statistics, run_propane
+
+
+def test_energy_statistics_of_a_known_series():
+    times = np.linspace(0.0, 2.0, 201)
+    energies = -100.0 + 0.5 * times + 0.01 * np.sin(7 * times)  # drift 0.5 kJ/mol/ps on |mean| ~ 99.5
+    stats = energy_statistics(times, energies)
+    assert stats["relative_drift_per_ps"] == pytest.approx(0.5 / abs(energies.mean()), rel=1e-2)
+    assert stats["energy_variation_percent"] == pytest.approx(100 * np.ptp(energies) / abs(energies.mean()))
+    assert stats["relative_std"] == pytest.approx(energies.std() / abs(energies.mean()))
+
+
+def test_short_numpy_run_conserves_energy_and_constraints():
+    result = run_propane(PropaneRun(cells=2, steps=60, report_interval=20))
+    assert result.molecules == 16
+    assert result.times.shape == (4,)
+    assert result.times[-1] == pytest.approx(7 * 0.00052 + 53 * 0.0021)
+    assert result.statistics["energy_variation_percent"] < 1e-3
+    assert result.diagnostics["max_constraint_deviation"] <= 1e-14
+    assert result.summary()["settings"]["integrator"] == "paper"
+
+
+@pytest.mark.parametrize("integrator", ["paper", "verlet"])
+def test_openmm_run_writes_a_complete_output_folder(tmp_path, integrator):
+    folder = tmp_path / "run"
+    settings = PropaneRun(cells=2, steps=40, report_interval=10, platform="Reference", integrator=integrator)
+    result = run_propane(settings, folder)
+    assert sorted(p.name for p in folder.iterdir()) == sorted(OUTPUT_FILES)
+    assert not (tmp_path / "run.partial").exists()
+    rows = np.genfromtxt(folder / "energies.csv", delimiter=",", names=True)
+    assert rows.dtype.names == ENERGY_COLUMNS
+    np.testing.assert_array_equal(rows["step"], [0, 10, 20, 30, 40])
+    np.testing.assert_allclose(
+        rows["total"], rows["potential"] + rows["kinetic_translational"] + rows["kinetic_rotational"]
+    )
+    assert rows["temperature"][0] == pytest.approx(300.0, rel=1e-6)
+    trajectory = mdtraj.load(str(folder / "trajectory.dcd"), top=str(folder / "topology.pdb"))
+    assert trajectory.n_frames == 4 and trajectory.n_residues == 16
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["platform"] == "Reference" and summary["precision"] == "double"
+    assert summary["versions"]["openmm"] == openmm.__version__
+    assert summary["energy_variation_percent"] == pytest.approx(result.statistics["energy_variation_percent"])
+    # The start can be rerun with plain OpenMM from the XML files.
+    system = openmm.XmlSerializer.deserialize((folder / "system.xml").read_text())
+    state = openmm.XmlSerializer.deserialize((folder / "state0.xml").read_text())
+    context = openmm.Context(system, openmm.VerletIntegrator(0.001), openmm.Platform.getPlatformByName("Reference"))
+    context.setState(state)
+    positions = context.getState(getPositions=True).getPositions(asNumpy=True)._value
+    bonds = np.linalg.norm(positions[0::3] - positions[1::3], axis=1)
+    np.testing.assert_allclose(bonds, 0.153, atol=1e-8)
+    if integrator == "paper":
+        assert summary["max_constraint_deviation"] <= 1e-14
+    else:
+        assert summary["max_constraint_deviation"] < 1e-7  # bond-length error of SETTLE, nm
+
+
+@pytest.mark.parametrize(
+    "settings, message",
+    [
+        (dict(steps=0), "steps must be at least 1"),
+        (dict(platform="Metal"), "unknown platform 'Metal'; available: numpy, Reference, CPU"),
+        (dict(platform="Reference", cutoff=1.0), r"cutoff 1.0 nm exceeds half the box edge \(0.928 nm\)"),
+        (dict(integrator="verlet"), "verlet integrator needs an OpenMM platform"),
+        (dict(integrator="leapfrog"), "unknown integrator 'leapfrog'"),
+    ],
+)
+def test_bad_settings_fail_before_anything_is_written(tmp_path, settings, message):
+    with pytest.raises(ValueError, match=message):
+        run_propane(PropaneRun(**settings), tmp_path / "out")
+    assert not (tmp_path / "out").exists() and not (tmp_path / "out.partial").exists()
