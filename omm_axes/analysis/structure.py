@@ -56,7 +56,7 @@ def _site_pairs(traj: md.Trajectory, pairs: Any) -> NDArray[np.intp]:
         if isinstance(pairs, str):
             names = pairs.split("-")
             if len(names) != 2 or not all(name.strip() for name in names):
-                raise ValueError(f"pairs={pairs!r}: expected two atom names joined by '-', such as 'C1-C1'")
+                raise ValueError(f"pairs={pairs!r}: expected two atom names joined by '-', such as 'O-O'")
             if topology is None:
                 raise ValueError(f"pairs={pairs!r} selects atoms by name, but the trajectory has no topology")
             groups = []
@@ -88,7 +88,7 @@ def _atom_molecules(traj: md.Trajectory, molecules: Sequence[ArrayLike] | None) 
 
 def compute_site_rdf(
     traj: md.Trajectory,
-    pairs: Any = "C1-C1",
+    pairs: Any,
     r_range: tuple[float, float] = (0.0, 1.0),
     n_bins: int = 100,
     exclude_intramolecular: bool = True,
@@ -107,11 +107,11 @@ def compute_site_rdf(
     ----------
     traj : mdtraj.Trajectory
         Must have a unit cell.
-    pairs : str, pair of str or index arrays, or ndarray, default "C1-C1"
-        ``"A-B"``: atoms named A with atoms named B (for propane "C1-C1", "C1-C2", ...); a pair of
+    pairs : str, pair of str or index arrays, or ndarray
+        Which sites: ``"A-B"``, atoms named A with atoms named B (``"O-O"``, ``"C1-C2"``); a pair of
         mdtraj selection strings or atom-index arrays, e.g. ``("name C1 or name C3", "name C2")``;
-        or an integer ndarray of explicit pairs, shape (n_pairs, 2).  Each unordered pair of distinct
-        atoms is counted once.
+        or an integer ndarray of explicit pairs, shape=(n_pairs, 2).  Each unordered pair of
+        distinct atoms is counted once.
     r_range : (float, float), default (0, 1.0)
         Range of r, nm.
     n_bins : int, default 100

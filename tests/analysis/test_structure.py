@@ -67,4 +67,10 @@ def test_bad_input_is_rejected():
     with pytest.raises(ValueError, match="no atom pairs"):
         compute_site_rdf(traj, ([0], [1]), r_range=(0, 0.9))
     with pytest.raises(ValueError, match="unit cell"):
-        compute_site_rdf(trajectory(rigid_frames(2), unitcell=False))
+        compute_site_rdf(trajectory(rigid_frames(2), unitcell=False), "C1-C1")
+
+
+def test_pairs_must_be_named():
+    # No pair of site names is right for every model, so there is no default.
+    with pytest.raises(TypeError, match="pairs"):
+        compute_site_rdf(trajectory(rigid_frames(2)))
