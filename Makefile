@@ -1,4 +1,4 @@
-# Quick start: `make run` (sets up .venv, runs the main job) and `make test` (sets up .venv, runs the tests).
+# Quick start: `make run` (sets up .venv, runs the main job) and `make test` (sets up .venv, runs `make lint`, then the tests).
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 STAMP := $(VENV)/.installed
@@ -14,12 +14,17 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(VENV)/bin/omm-axes run
 
-test: $(STAMP)
+LINTED := omm_axes tests validation
+# The type checker covers the core first; widen the path as the other subpackages pass.
+TYPED := omm_axes/core
+
+test: lint
 	$(VENV)/bin/python -m pytest -q
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check omm_axes tests validation
-	$(VENV)/bin/ruff format --check omm_axes tests validation
+	$(VENV)/bin/ruff check $(LINTED)
+	$(VENV)/bin/ruff format --check $(LINTED)
+	$(VENV)/bin/mypy $(TYPED)
 
 clean:
 	rm -rf $(VENV) build *.egg-info
