@@ -85,4 +85,4 @@ def compute_orientational_autocorrelation(
     origins = (traj.n_frames - np.arange(lag + 1)) * vectors.shape[1]
     mean = sums / origins
     correlation = mean if order == 1 else 1.5 * mean - 0.5
-    return np.arange(lag + 1) * step, correlation
+    return np.arange(lag + 1, dtype=np.float64) * step, correlation

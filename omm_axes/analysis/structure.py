@@ -142,7 +142,8 @@ def compute_site_rdf(
         ``r_range``, ``n_bins`` or ``n_blocks``.
     """
     _check_frames(traj)
-    if traj.unitcell_vectors is None:
+    box = _box_vectors(traj, slice(None))
+    if box is None:
         raise ValueError("compute_site_rdf needs a unit cell (traj.unitcell_vectors is None) to normalise g(r)")
     r_min, r_max = (float(value) for value in r_range)
     if not 0.0 <= r_min < r_max:
@@ -162,7 +163,6 @@ def compute_site_rdf(
         site_pairs = site_pairs[labels[site_pairs[:, 0]] != labels[site_pairs[:, 1]]]
     if len(site_pairs) == 0:
         raise ValueError(f"pairs={pairs!r} leaves no atom pairs (after excluding intramolecular pairs)")
-    box = _box_vectors(traj, slice(None))
     widths = np.linalg.det(box)[:, None] / np.linalg.norm(np.cross(box[:, [1, 2, 0]], box[:, [2, 0, 1]]), axis=-1)
     if r_max > 0.5 * widths.min():
         warnings.warn(
@@ -171,14 +171,14 @@ def compute_site_rdf(
             stacklevel=2,
         )
     blocks = np.array_split(np.arange(traj.n_frames), n_blocks)
-    block_g = []
+    block_values = []
     weights = []
     for frames in blocks:
         part = traj[frames]
         radii, g_part = md.compute_rdf(part, site_pairs, r_range=(r_min, r_max), n_bins=n_bins, periodic=True)
-        block_g.append(g_part)
+        block_values.append(g_part)
         weights.append(np.sum(1.0 / part.unitcell_volumes))
-    block_g = np.array(block_g, dtype=np.float64)
+    block_g = np.array(block_values, dtype=np.float64)
     g_r = np.average(block_g, axis=0, weights=np.array(weights))
     g_err = block_g.std(axis=0, ddof=1) / np.sqrt(n_blocks) if n_blocks > 1 else None
     return np.asarray(radii, dtype=np.float64), g_r, g_err

@@ -100,7 +100,7 @@ def compute_msd(
     square_sums = prefix[n_frames - lags] + prefix[n_frames] - prefix[lags]
     cross_sums = _lagged_sums(centers, lag).reshape(lag + 1, -1, 3).sum(axis=2)
     msd = (square_sums - 2.0 * cross_sums).mean(axis=1) / (n_frames - lags)
-    return lags * step, np.maximum(msd, 0.0)
+    return lags.astype(np.float64) * step, np.maximum(msd, 0.0)
 
 
 def compute_diffusion_coefficient(
