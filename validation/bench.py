@@ -68,9 +68,22 @@ def main(argv: list[str] | None = None) -> int:
         platform, molecules, contenders = PARTS[name]
         folder = args.output / f".{name}"
         status = omm_axes_main(
-            ["bench", "--platform", platform, "--molecules", *molecules, "--contenders", *contenders,
-             "--repetitions", args.repetitions, "--seconds", args.seconds, "--output", str(folder)]
-        )  # fmt: skip
+            [
+                "bench",
+                "--platform",
+                platform,
+                "--molecules",
+                *molecules,
+                "--contenders",
+                *contenders,
+                "--repetitions",
+                args.repetitions,
+                "--seconds",
+                args.seconds,
+                "--output",
+                str(folder),
+            ]
+        )
         if status != 0:
             return status
         for suffix in ("json", "md", "png"):

@@ -48,8 +48,9 @@ FAILED_RANGE = 0.1
 COST_RANGE = 1e-4
 
 
-def scan_run(name: str, cells: int, platform: str, dt_fs: float, time_ps: float,
-             outer_bond_length: float | None = None) -> dict:  # fmt: skip
+def scan_run(
+    name: str, cells: int, platform: str, dt_fs: float, time_ps: float, outer_bond_length: float | None = None
+) -> dict:
     """One NVE run of the scan; ``failed`` when it blew up or its energy range exceeds 10 %."""
     integrator, tolerance = INTEGRATORS[name]
     steps = max(10, round(time_ps * 1000 / dt_fs))
@@ -64,8 +65,14 @@ def scan_run(name: str, cells: int, platform: str, dt_fs: float, time_ps: float,
         steps=steps,
         report_interval=max(1, steps // 200),
     )
-    row = {"integrator": name, "molecules": 2 * cells**3, "platform": platform, "dt_fs": dt_fs, "steps": steps,
-           "outer_bond_length_nm": outer_bond_length}  # fmt: skip
+    row = {
+        "integrator": name,
+        "molecules": 2 * cells**3,
+        "platform": platform,
+        "dt_fs": dt_fs,
+        "steps": steps,
+        "outer_bond_length_nm": outer_bond_length,
+    }
     try:
         result = run_propane(settings)
     except (FloatingPointError, ValueError, RuntimeError, ArithmeticError) as error:
@@ -139,8 +146,9 @@ def largest_stable(runs: list[dict], threshold: float = COST_RANGE) -> list[dict
     return sorted(best.values(), key=lambda r: (r["molecules"], r["integrator"]))
 
 
-def short_time_agreement(cells: int = 2, platform: str = "Reference", dt_fs: float = 0.25, time_ps: float = 4.0,
-                         interval: int = 20) -> dict:  # fmt: skip
+def short_time_agreement(
+    cells: int = 2, platform: str = "Reference", dt_fs: float = 0.25, time_ps: float = 4.0, interval: int = 20
+) -> dict:
     """Largest site-position difference between the paper scheme and Verlet from the same start.
 
     Verlet gets the leapfrog start v(-h/2) of the same on-step state (:func:`leapfrog_start`).
@@ -174,8 +182,13 @@ def short_time_agreement(cells: int = 2, platform: str = "Reference", dt_fs: flo
         v = verlet.context.getState(getPositions=True).getPositions(asNumpy=True)._value
         times.append(axis.context.getState().getTime()._value)
         differences.append(float(np.abs(a - v).max()))
-    return {"molecules": box.n_molecules, "platform": platform, "dt_fs": dt_fs, "times_ps": times,
-            "max_site_difference_nm": differences}  # fmt: skip
+    return {
+        "molecules": box.n_molecules,
+        "platform": platform,
+        "dt_fs": dt_fs,
+        "times_ps": times,
+        "max_site_difference_nm": differences,
+    }
 
 
 def plot(report: dict, output: Path) -> list[str]:
@@ -196,8 +209,9 @@ def plot(report: dict, output: Path) -> list[str]:
                 dt = [r["dt_fs"] for r in rows]
                 axes[0].loglog(dt, [r["rel_energy_range"] for r in rows], "o-", label=label)
                 axes[1].loglog(dt, [abs(r["rel_drift_per_ns"]) for r in rows], "o-", label=label)
-                axes[2].loglog([r["wall_s_per_ps"] for r in rows], [r["rel_energy_range"] for r in rows], "o-",
-                               label=label)  # fmt: skip
+                axes[2].loglog(
+                    [r["wall_s_per_ps"] for r in rows], [r["rel_energy_range"] for r in rows], "o-", label=label
+                )
     axes[0].set_xlabel("timestep (fs)")
     axes[1].set_xlabel("timestep (fs)")
     axes[2].set_xlabel("wall time per simulated ps (s)")
@@ -243,8 +257,14 @@ def compare(quick: bool = False, log=print) -> dict:
         agreement = short_time_agreement(time_ps=4.0, interval=20)
     from omm_axes_validation import equilibrium
 
-    return {"runs": runs, "largest_stable": largest_stable(runs), "ccma": ccma, "short_time_agreement": agreement,
-            "equilibrium": equilibrium.run(quick), "quick": quick}  # fmt: skip
+    return {
+        "runs": runs,
+        "largest_stable": largest_stable(runs),
+        "ccma": ccma,
+        "short_time_agreement": agreement,
+        "equilibrium": equilibrium.run(quick),
+        "quick": quick,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -34,8 +34,9 @@ from omm_axes.units import BOLTZMANN
 RESULTS = Path(__file__).parent / "results"
 
 
-def equilibrate(box: PropaneBox, temperature: float, time_ps: float, platform: str, cutoff: float,
-                switch: float) -> PropaneBox:  # fmt: skip
+def equilibrate(
+    box: PropaneBox, temperature: float, time_ps: float, platform: str, cutoff: float, switch: float
+) -> PropaneBox:
     """The box after ``time_ps`` of Langevin dynamics with constraints (friction 1/ps, 2 fs)."""
     import openmm
     from openmm import unit
@@ -53,8 +54,16 @@ def equilibrate(box: PropaneBox, temperature: float, time_ps: float, platform: s
     )
 
 
-def production(box: PropaneBox, integrator: str, time_ps: float, frame_ps: float, platform: str, cutoff: float,
-               switch: float, dt_fs: float = 2.1) -> dict:  # fmt: skip
+def production(
+    box: PropaneBox,
+    integrator: str,
+    time_ps: float,
+    frame_ps: float,
+    platform: str,
+    cutoff: float,
+    switch: float,
+    dt_fs: float = 2.1,
+) -> dict:
     """NVE from ``box``; returns frames (positions, nm) and per-frame translational/rotational kinetic energy."""
     settings = PropaneRun(
         cells=round((box.n_molecules / 2) ** (1 / 3)),
@@ -105,8 +114,9 @@ def properties(box: PropaneBox, run: dict, blocks: int) -> dict:
     result: dict = {"frames": n_frames, "frame_ps": run["frame_ps"]}
     half_box = float(box.box.min()) / 2
     for pair in ("C1-C1", "C2-C2"):
-        r, g, error = analysis.compute_site_rdf(trajectory, pair, r_range=(0.0, min(1.2, half_box)), n_bins=60,
-                                                n_blocks=blocks)  # fmt: skip
+        r, g, error = analysis.compute_site_rdf(
+            trajectory, pair, r_range=(0.0, min(1.2, half_box)), n_bins=60, n_blocks=blocks
+        )
         result[f"rdf_{pair}"] = {
             "r_nm": r.tolist(),
             "g": g.tolist(),
@@ -178,8 +188,14 @@ def plot(report: dict, output: Path) -> str:
     names = list(report["runs"])
     for i, key in enumerate(("temperature_translational_K", "temperature_rotational_K")):
         values = [report["runs"][n][key] for n in names]
-        axes[2].errorbar(np.arange(len(names)) + 0.1 * i, [v[0] for v in values], yerr=[v[1] for v in values],
-                         fmt="o", capsize=3, label=key.split("_")[1])  # fmt: skip
+        axes[2].errorbar(
+            np.arange(len(names)) + 0.1 * i,
+            [v[0] for v in values],
+            yerr=[v[1] for v in values],
+            fmt="o",
+            capsize=3,
+            label=key.split("_")[1],
+        )
     axes[2].set_xticks(range(len(names)), names)
     axes[2].set_ylabel("temperature (K)")
     for ax in axes:
@@ -201,8 +217,15 @@ def run(quick: bool = False, platform: str = "CPU") -> dict:
     box = equilibrate(
         build_propane(cells, temperature, seed=0), temperature, equilibration_ps, platform, cutoff, switch
     )
-    report = {"molecules": box.n_molecules, "platform": platform, "temperature_K": temperature, "blocks": blocks,
-              "equilibration_ps": equilibration_ps, "production_ps": production_ps, "runs": {}}  # fmt: skip
+    report = {
+        "molecules": box.n_molecules,
+        "platform": platform,
+        "temperature_K": temperature,
+        "blocks": blocks,
+        "equilibration_ps": equilibration_ps,
+        "production_ps": production_ps,
+        "runs": {},
+    }
     for integrator in ("paper", "verlet"):
         trajectory = production(box, integrator, production_ps, frame_ps, platform, cutoff, switch)
         report["runs"][integrator] = properties(box, trajectory, blocks)

@@ -57,8 +57,9 @@ BACKENDS = (
 )
 
 
-def run_table(table: int, backend: Backend, method: str = "paper", steps: int | None = None,
-              temperature: float = 300.0) -> dict:  # fmt: skip
+def run_table(
+    table: int, backend: Backend, method: str = "paper", steps: int | None = None, temperature: float = 300.0
+) -> dict:
     """One table on one backend with one scheme; returns a row of paper.json."""
     reference = PAPER_TABLES[table]
     paper_steps = reference["steps"] if steps is None else steps

@@ -31,9 +31,15 @@ def _versions() -> dict:
 
     import omm_axes
 
-    return {"omm_axes": omm_axes.__version__, "openmm": openmm.__version__, "numpy": numpy.__version__,
-            "scipy": scipy.__version__, "mdtraj": mdtraj.__version__, "matplotlib": matplotlib.__version__,
-            "python": python_platform.python_version()}  # fmt: skip
+    return {
+        "omm_axes": omm_axes.__version__,
+        "openmm": openmm.__version__,
+        "numpy": numpy.__version__,
+        "scipy": scipy.__version__,
+        "mdtraj": mdtraj.__version__,
+        "matplotlib": matplotlib.__version__,
+        "python": python_platform.python_version(),
+    }
 
 
 def _run_parts(output: Path, quick: bool, reuse: bool) -> dict:
@@ -174,9 +180,11 @@ def write_report(output: Path, timings: dict) -> Path:
         "|---|---|---|---|",
     ]
     runs, verdict = equilibrium["runs"], equilibrium["agreement"]
-    for key, label in (("temperature_translational_K", "translational T (K)"),
-                       ("temperature_rotational_K", "rotational T (K)"),
-                       ("diffusion_nm2_per_ps", "D (nm^2/ps)")):  # fmt: skip
+    for key, label in (
+        ("temperature_translational_K", "translational T (K)"),
+        ("temperature_rotational_K", "rotational T (K)"),
+        ("diffusion_nm2_per_ps", "D (nm^2/ps)"),
+    ):
         (a, ea), (b, eb) = runs["paper"][key], runs["verlet"][key]
         lines.append(f"| {label} | {a:.4g} +- {ea:.2g} | {b:.4g} +- {eb:.2g} | {verdict[key]['agree']} |")
     for key, label in (("rdf_C1-C1", "RDF C1-C1"), ("rdf_C2-C2", "RDF C2-C2"), ("orientational_c1", "C_1(t) of u_1")):

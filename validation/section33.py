@@ -113,7 +113,7 @@ def compare(theta0: float = 0.3, omega0: float = 1.0, h: float = 0.005, t_end: f
             "lambdas": LAMBDAS.tolist(),
             "a": A_FIELD,
             "b": B_FIELD,
-        },  # fmt: skip
+        },
     }
 
 

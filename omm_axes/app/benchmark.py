@@ -132,8 +132,14 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def measure(contender: str, molecules: int, platform: str = "CPU", seconds: float = 2.0,
-            cutoff: float = 0.9, switch: float = 0.6) -> dict[str, Any]:  # fmt: skip
+def measure(
+    contender: str,
+    molecules: int,
+    platform: str = "CPU",
+    seconds: float = 2.0,
+    cutoff: float = 0.9,
+    switch: float = 0.6,
+) -> dict[str, Any]:
     """Time one contender in this process; returns steps/s, force evaluations/s and peak RSS."""
     advance, evaluations, n_molecules = _stepper(contender, molecules, platform, cutoff, switch)
     advance(1)
@@ -240,9 +246,13 @@ def _slopes(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 large["molecules"] / small["molecules"]
             )
             slopes.append(
-                {"contender": contender, "from_molecules": small["molecules"], "to_molecules": large["molecules"],
-                 "slope": slope}
-            )  # fmt: skip
+                {
+                    "contender": contender,
+                    "from_molecules": small["molecules"],
+                    "to_molecules": large["molecules"],
+                    "slope": slope,
+                }
+            )
     return slopes
 
 
@@ -286,13 +296,17 @@ def markdown(result: dict[str, Any]) -> str:
         "|---|---|---|---|",
     ]
     for row in result["ratios"]:
-        values = [row.get(key) for key in ("paper_over_verlet_steps_per_s", "paper_time_over_force_time",
-                                            "paper_over_verlet_peak_rss")]  # fmt: skip
+        values = [
+            row.get(key)
+            for key in ("paper_over_verlet_steps_per_s", "paper_time_over_force_time", "paper_over_verlet_peak_rss")
+        ]
         lines.append(f"| {row['molecules']} | " + " | ".join("" if v is None else f"{v:.3f}" for v in values) + " |")
     if result.get("slopes"):
         lines += ["", "| contender | from N | to N | log-log slope of time per step |", "|---|---|---|---|"]
-        lines += [f"| {r['contender']} | {r['from_molecules']} | {r['to_molecules']} | {r['slope']:.2f} |"
-                  for r in result["slopes"]]  # fmt: skip
+        lines += [
+            f"| {r['contender']} | {r['from_molecules']} | {r['to_molecules']} | {r['slope']:.2f} |"
+            for r in result["slopes"]
+        ]
     return "\n".join(lines) + "\n"
 
 

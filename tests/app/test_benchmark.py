@@ -11,9 +11,30 @@ from omm_axes.app.cli import main
 
 
 def test_benchmark_on_a_tiny_system(tmp_path, capsys):
-    assert main(["bench", "--molecules", "16", "--contenders", "force", "verlet", "paper", "rk4", "numpy",
-                 "--repetitions", "1", "--seconds", "0.05", "--platform", "Reference",
-                 "--output", str(tmp_path)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "bench",
+                "--molecules",
+                "16",
+                "--contenders",
+                "force",
+                "verlet",
+                "paper",
+                "rk4",
+                "numpy",
+                "--repetitions",
+                "1",
+                "--seconds",
+                "0.05",
+                "--platform",
+                "Reference",
+                "--output",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     result = json.loads((tmp_path / "bench.json").read_text())
     assert (tmp_path / "bench.png").stat().st_size > 1000
     runs = {run["contender"]: run for run in result["runs"]}

@@ -14,8 +14,16 @@ def test_quick_comparison_writes_runs_and_figures(tmp_path):
     report = json.loads((tmp_path / "compare.json").read_text())
     assert {row["integrator"] for row in report["runs"]} == set(INTEGRATORS)
     for row in report["runs"]:
-        assert {"integrator", "molecules", "dt_fs", "steps", "rel_energy_range", "rel_drift_per_ns",
-                "max_constraint_error", "steps_per_s"} <= set(row)  # fmt: skip
+        assert {
+            "integrator",
+            "molecules",
+            "dt_fs",
+            "steps",
+            "rel_energy_range",
+            "rel_drift_per_ns",
+            "max_constraint_error",
+            "steps_per_s",
+        } <= set(row)
     assert (tmp_path / "compare_energy.png").stat().st_size > 1000
     agreement = report["short_time_agreement"]
     assert agreement["max_site_difference_nm"][1] < 1e-6  # the common trajectory at 0.25 fs
