@@ -11,7 +11,7 @@ integrated with the package's RK5 and section-4 correction in d = 2; the angle e
 (lambda_1 + lambda_2) w'' = F_1.u_2 - F_2.u_1 with SciPy's DOP853 at tight tolerances, an
 independent solver. The figure overlays the three angles and plots their differences.
 
-Usage: python validation/section33.py [--output validation/results]
+Usage: python validation/section33.py [--t-end 40] [--output validation/results]
 """
 
 from __future__ import annotations
@@ -141,16 +141,13 @@ def plot(result: dict, path: Path) -> None:
     plt.close(figure)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="Section 3.3: three solutions of a 2-D rigid body.")
-    parser.add_argument("--output", type=Path, default=RESULTS)
-    parser.add_argument("--t-end", type=float, default=40.0, help="length of the run, ps")
-    args = parser.parse_args(argv)
-    result = compare(t_end=args.t_end)
-    args.output.mkdir(parents=True, exist_ok=True)
-    plot(result, args.output / "section33.png")
+def write(output: Path, t_end: float = 40.0) -> int:
+    """Solve the example over ``t_end`` ps and write section33.png, section33.json and section33.md into ``output``."""
+    result = compare(t_end=t_end)
+    output.mkdir(parents=True, exist_ok=True)
+    plot(result, output / "section33.png")
     summary = {key: value for key, value in result.items() if not isinstance(value, np.ndarray)}
-    (args.output / "section33.json").write_text(json.dumps(summary, indent=2))
+    (output / "section33.json").write_text(json.dumps(summary, indent=2))
     rows = [
         ("Lagrangian (3.24) vs generalized coordinate (3.26)", "max_difference_lagrangian_generalized"),
         ("Hamiltonian (3.27) vs generalized coordinate (3.26)", "max_difference_hamiltonian_generalized"),
@@ -158,10 +155,18 @@ def main(argv: list[str] | None = None) -> int:
     ]
     table = "| pair of solutions | max abs difference (rad) |\n|---|---|\n"
     table += "".join(f"| {label} | {summary[key]:.2e} |\n" for label, key in rows)
-    (args.output / "section33.md").write_text(table)
+    (output / "section33.md").write_text(table)
     print(table)
-    print(f"wrote {args.output / 'section33.png'}, section33.json and section33.md")
+    print(f"wrote {output / 'section33.png'}, section33.json and section33.md")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="Section 3.3: three solutions of a 2-D rigid body.")
+    parser.add_argument("--output", type=Path, default=RESULTS)
+    parser.add_argument("--t-end", type=float, default=40.0, help="length of the run, ps")
+    args = parser.parse_args(argv)
+    return write(args.output, args.t_end)
 
 
 if __name__ == "__main__":

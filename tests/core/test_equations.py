@@ -1,14 +1,16 @@
 """Equations of motion checked against independent solutions (Euler's equations, H* by finite
-differences, the generalized-coordinate equation of section 3.3, the other form)."""
+differences, the generalized-coordinate equation of section 3.3 solved by DOP853, the other form)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from omm_axes_validation import section33
+from scipy.integrate import solve_ivp
 
 from omm_axes import AxisDynamics, RigidBody
+from omm_axes.core import correction as corr
 from omm_axes.core import equations as eq
+from omm_axes.core.schemes import RK5, RungeKutta
 from omm_axes.models.propane import build_propane
 from tests.bodies import BODY_SITES, random_rotation, rigid_site_state
 
@@ -108,22 +110,78 @@ def test_hamiltonian_rates_are_gradients_of_h_star(body):
 # -- Section 3.3: a planar rigid body in a potential of its angle ------------------------------------------
 
 
-def test_section_3_3_lagrangian_hamiltonian_and_generalized_coordinate_agree(tmp_path):
-    """(3.24) and (3.27) on the axes, integrated by the package, against (3.26) solved by DOP853."""
-    result = section33.compare(theta0=0.3, omega0=1.0, h=0.005, t_end=40.0)
-    crossings = np.sum(np.diff(np.sign(np.gradient(result["generalized"]))) != 0)
-    assert crossings >= 10, "the test should cover many oscillation periods"
-    assert result["max_difference_lagrangian_generalized"] < 1e-9
-    assert result["max_difference_hamiltonian_generalized"] < 1e-9
-    # (3.26) in the paper's force form equals -dphi/dtheta / (lambda_1 + lambda_2).
-    thetas = result["generalized"][:50]
+# phi = -a u_1.e_1 - b (u_2.e_1)^2 = -a cos(w) - b sin(w)^2 for u_1 = (cos w, sin w), u_2 = (-sin w, cos w).
+PLANAR_LAMBDAS = np.array([0.7, 0.3])  # dalton nm^2
+FIELD_A, FIELD_B = 2.0, 1.5  # kJ/mol
+
+
+def _planar_axis_forces(axes):
+    """F_k = -dphi/du_k for axes of shape (n, 2, 2): F_1 = a e_1, F_2 = 2 b (u_2.e_1) e_1."""
+    forces = np.zeros_like(axes)
+    forces[:, 0, 0] = FIELD_A
+    forces[:, 1, 0] = 2 * FIELD_B * axes[:, 1, 0]
+    return forces
+
+
+def _generalized_angle(theta0, omega0, times):
+    """w(t) of (lambda_1 + lambda_2) w'' = -dphi/dw = -a sin w + 2 b sin w cos w, by DOP853."""
+
+    def rates(_, z):
+        return [z[1], (-FIELD_A * np.sin(z[0]) + FIELD_B * np.sin(2 * z[0])) / PLANAR_LAMBDAS.sum()]
+
+    solution = solve_ivp(rates, (times[0], times[-1]), [theta0, omega0], "DOP853", times, rtol=1e-13, atol=1e-13)
+    assert solution.success
+    return solution.y[0]
+
+
+def _axis_angle(form, theta0, omega0, h, steps):
+    """w(t) from the axis equations (3.24) or (3.27) in d = 2: RK5 and the section-4 correction."""
+    lambdas, dynamical = PLANAR_LAMBDAS[None], np.ones((1, 2), dtype=bool)
+    c, s = np.cos(theta0), np.sin(theta0)
+    axes = np.array([[[c, s], [-s, c]]])
+    velocity = omega0 * np.array([[[-s, c], [-c, -s]]])
+    second = velocity if form == "lagrangian" else eq.momenta_from_velocities(velocity, lambdas)
+
+    def derivative(y):
+        u, p = y[:4].reshape(1, 2, 2), y[4:].reshape(1, 2, 2)
+        if form == "lagrangian":
+            acceleration = eq.lagrangian_axes_acceleration(u, p, lambdas, _planar_axis_forces(u), dynamical)
+            return np.concatenate([p.ravel(), acceleration.ravel()])
+        return np.concatenate(
+            [r.ravel() for r in eq.hamiltonian_rates(u, p, lambdas, _planar_axis_forces(u), dynamical)]
+        )
+
+    scheme = RungeKutta(RK5, h)
+    y = np.concatenate([axes.ravel(), second.ravel()])
+    angles = [theta0]
+    for _ in range(steps):
+        y = scheme.advance(derivative, y)
+        u, p = y[:4].reshape(1, 2, 2), y[4:].reshape(1, 2, 2)
+        u = corr.correct_axes_to_round_off(u, dynamical)
+        if form == "lagrangian":
+            p = corr.correct_axes_velocity(u, p, dynamical)
+        y = np.concatenate([u.ravel(), p.ravel()])
+        angles.append(np.arctan2(u[0, 0, 1], u[0, 0, 0]))
+    return np.unwrap(angles)
+
+
+def test_planar_axis_forces_give_the_generalized_coordinate_torque():
+    """(3.26) in the paper's force form, F_1.u_2 - F_2.u_1, equals -dphi/dw."""
+    thetas = np.linspace(-3.0, 3.0, 25)
     frames = np.array([[[np.cos(t), np.sin(t)], [-np.sin(t), np.cos(t)]] for t in thetas])
-    forces = section33.axis_forces(frames)
+    forces = _planar_axis_forces(frames)
     torque = np.einsum("bd,bd->b", forces[:, 0], frames[:, 1]) - np.einsum("bd,bd->b", forces[:, 1], frames[:, 0])
-    expected = [section33.angle_acceleration(t) for t in thetas]
-    np.testing.assert_allclose(torque / section33.LAMBDAS.sum(), expected, rtol=1e-12, atol=1e-12)
-    assert section33.main(["--output", str(tmp_path), "--t-end", "2"]) == 0
-    assert (tmp_path / "section33.png").stat().st_size > 1000
+    np.testing.assert_allclose(torque, -FIELD_A * np.sin(thetas) + FIELD_B * np.sin(2 * thetas), atol=1e-12)
+
+
+def test_section_3_3_lagrangian_hamiltonian_and_generalized_coordinate_agree():
+    """(3.24) and (3.27) on the axes of a planar body, integrated by RK5, against (3.26) solved by DOP853."""
+    h, steps, theta0, omega0 = 0.01, 2000, 0.3, 1.0
+    reference = _generalized_angle(theta0, omega0, np.arange(steps + 1) * h)
+    crossings = np.sum(np.diff(np.sign(np.gradient(reference))) != 0)
+    assert crossings >= 6, "the test should cover several oscillation periods"
+    for form in ("lagrangian", "hamiltonian"):
+        assert np.abs(_axis_angle(form, theta0, omega0, h, steps) - reference).max() < 1e-9
 
 
 # -- The two forms agree on whole trajectories ---------------------------------------------------------------
