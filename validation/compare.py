@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from omm_axes.app.runs import PropaneRun, leapfrog_start, run_propane
+from omm_axes.app.simulation import make_simulation
 
 RESULTS = Path(__file__).parent / "results"
 #: Integrators of the comparison: name -> (PropaneRun.integrator, Verlet constraint tolerance).
@@ -59,7 +60,6 @@ def scan_run(
         platform=platform,
         integrator=integrator,
         timestep_fs=dt_fs,
-        start_timestep_fs=dt_fs / 4,
         constraint_tolerance=tolerance or 1e-10,
         outer_bond_length=outer_bond_length,
         steps=steps,
@@ -155,7 +155,6 @@ def short_time_agreement(
     """
     import openmm
     from openmm import unit
-    from openmm.app import Simulation
 
     from omm_axes import AxisIntegrator
     from omm_axes.models.propane import build_propane
@@ -163,16 +162,21 @@ def short_time_agreement(
     box = build_propane(cells, 300.0, seed=0)
     system, topology, positions = box.to_openmm(0.9 if cells > 1 else 0.45, 0.6 if cells > 1 else 0.35)
     h = dt_fs * unit.femtoseconds
-    axis = Simulation(topology, system, AxisIntegrator(h, method="paper"), openmm.Platform.getPlatformByName(platform))
-    axis.context.setPositions(positions)
-    axis.context.setVelocities(box.velocities)
+    axis = make_simulation(
+        system, topology, AxisIntegrator(h, method="paper"), platform, positions=positions, velocities=box.velocities
+    )
     axis.integrator.prepare()
     start = axis.context.getState(getPositions=True, getVelocities=True)
     verlet_integrator = openmm.VerletIntegrator(h)
     verlet_integrator.setConstraintTolerance(1e-10)
-    verlet = Simulation(topology, system, verlet_integrator, openmm.Platform.getPlatformByName(platform))
-    verlet.context.setPositions(start.getPositions(asNumpy=True))
-    verlet.context.setVelocities(start.getVelocities(asNumpy=True))
+    verlet = make_simulation(
+        system,
+        topology,
+        verlet_integrator,
+        platform,
+        positions=start.getPositions(asNumpy=True),
+        velocities=start.getVelocities(asNumpy=True),
+    )
     leapfrog_start(verlet.context, dt_fs * 1e-3, 1e-10)
     times, differences = [0.0], [0.0]
     for _ in range(int(round(time_ps * 1000 / dt_fs / interval))):

@@ -7,7 +7,8 @@ every ``frame_ps``), with error bars from ``blocks`` contiguous blocks (standard
 block means):
 
 * site-site RDFs C1-C1 (CH3-CH3) and C2-C2 (CH2-CH2) (mdtraj);
-* translational and rotational temperature (equipartition: 3N - 3 and 3N degrees of freedom);
+* translational and rotational temperature (equipartition over OpenMM's degrees of freedom: 3N
+  each, the System having no CMMotionRemover);
 * the orientational autocorrelation C_1(t) of the principal axis u_1 (the C1-C3 direction);
 * the centre-of-mass mean squared displacement and the diffusion coefficient (MSD = 6 D t).
 
@@ -27,7 +28,7 @@ import mdtraj
 import numpy as np
 
 from omm_axes import analysis
-from omm_axes.app.runs import PropaneRun, RunEngine
+from omm_axes.app.runs import PropaneRun, make_engine, propane_model
 from omm_axes.models.propane import PropaneBox, build_propane
 from omm_axes.units import BOLTZMANN
 
@@ -74,7 +75,7 @@ def production(
         timestep_fs=dt_fs,
         steps=1,
     )
-    engine = RunEngine(settings, box)
+    engine = make_engine(settings, propane_model(box, settings))
     interval = max(1, round(frame_ps * 1000 / dt_fs))
     frames, translational, rotational, total = [], [], [], []
     for _ in range(int(round(time_ps / (interval * dt_fs * 1e-3)))):
@@ -122,7 +123,7 @@ def properties(box: PropaneBox, run: dict, blocks: int) -> dict:
             "g": g.tolist(),
             "g_err": None if error is None else error.tolist(),
         }
-    t_trans = 2 * run["kinetic_translational"] / ((3 * n - 3) * BOLTZMANN)
+    t_trans = 2 * run["kinetic_translational"] / (3 * n * BOLTZMANN)
     t_rot = 2 * run["kinetic_rotational"] / (3 * n * BOLTZMANN)
     result["temperature_translational_K"] = _block_mean(t_trans, blocks)
     result["temperature_rotational_K"] = _block_mean(t_rot, blocks)

@@ -32,7 +32,8 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from omm_axes.app.runs import PAPER_TABLES, PropaneRun, run_propane
+from omm_axes.app.runs import PropaneRun, run_propane
+from omm_axes.models.propane import PAPER_TABLES
 
 RESULTS = Path(__file__).parent / "results"
 PC_STEP_FS = 2.1
@@ -74,7 +75,7 @@ def run_table(
         platform=backend.platform,
         integrator=method,
         timestep_fs=dt,
-        start_timestep_fs=RK_STEP_FS,
+        start_timestep_fs=RK_STEP_FS if backend.platform == "numpy" else None,
         steps=n_steps,
         report_interval=1,
     )

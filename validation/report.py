@@ -5,8 +5,8 @@ Runs, in order: the paper's tables (:mod:`paper`), the energy-conservation scan
 OpenMM's constrained Verlet (:mod:`compare`, which includes the equilibrium comparison of
 :mod:`equilibrium`), each writing its JSON and PNG files into the output folder;
 then writes ``report.md`` from those files, with the settings and package versions. ``--quick``
-runs every part in its quick form (about a minute on 2 cores); the full form about 45 minutes.
-A part whose results are already in the folder can be reused with ``--reuse``.
+runs every part in its quick form, on tiny systems and short runs. A part whose results are
+already in the folder can be reused with ``--reuse``.
 
 Usage: python validation/report.py [--quick] [--reuse] [--output validation/results]
 """
@@ -45,18 +45,11 @@ def _versions() -> dict:
 def _run_parts(output: Path, quick: bool, reuse: bool) -> dict:
     from omm_axes_validation import compare, energy_conservation, paper, section33
 
-    flags = ["--quick"] if quick else []
     parts = {
-        "paper": (lambda: paper.main(["--output", str(output), *flags]), "paper.json"),
-        "energy scan": (
-            lambda: energy_conservation.main(["--output", str(output / "energy_conservation.json"), *flags]),
-            "energy_conservation.json",
-        ),
-        "section33": (
-            lambda: section33.main(["--output", str(output)] + (["--t-end", "8"] if quick else [])),
-            "section33.json",
-        ),
-        "compare": (lambda: compare.main(["--output", str(output), *flags]), "compare.json"),
+        "paper": (lambda: paper.write(output, quick), "paper.json"),
+        "energy scan": (lambda: energy_conservation.write(output, quick), "energy_conservation.json"),
+        "section33": (lambda: section33.write(output, t_end=8.0 if quick else 40.0), "section33.json"),
+        "compare": (lambda: compare.write(output, quick), "compare.json"),
     }
     timings = {}
     for name, (job, result_file) in parts.items():

@@ -55,8 +55,8 @@ def _stepper(contender: str, molecules: int, platform: str, cutoff: float, switc
     import numpy as np
     import openmm
     from openmm import unit
-    from openmm.app import Simulation
 
+    from omm_axes.app.simulation import make_simulation
     from omm_axes.models.propane import build_propane
     from omm_axes.openmm.integrator import AxisIntegrator
 
@@ -80,9 +80,9 @@ def _stepper(contender: str, molecules: int, platform: str, cutoff: float, switc
         integrator.setConstraintTolerance(1e-10)
     else:
         integrator = AxisIntegrator(h, method=contender)
-    simulation = Simulation(topology, system, integrator, openmm.Platform.getPlatformByName(platform))
-    simulation.context.setPositions(positions)
-    simulation.context.setVelocities(box.velocities)
+    simulation = make_simulation(
+        system, topology, integrator, platform, positions=positions, velocities=box.velocities
+    )
     if contender == "force":
         sites = np.ascontiguousarray(box.positions)
 

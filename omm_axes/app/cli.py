@@ -61,7 +61,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--form", default="lagrangian", help="lagrangian or hamiltonian")
     run.add_argument("--no-correction", action="store_true", help="switch the section-4 correction off")
     run.add_argument("--timestep", type=float, default=2.1, help="timestep, fs (default 2.1)")
-    run.add_argument("--start-timestep", type=float, default=0.52, help="numpy platform, paper: RK5 start step, fs")
+    run.add_argument(
+        "--start-timestep", type=float, help="numpy platform, paper scheme: RK5 start step, fs (default 0.52)"
+    )
     run.add_argument("--steps", type=_positive_int, default=1000, help="number of steps (default 1000)")
     run.add_argument("--report-interval", type=_positive_int, default=10, help="steps between reports and frames")
     run.add_argument("--output", type=Path, help="write topology.pdb, trajectory.dcd, energies.csv, ... here")

@@ -41,6 +41,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "DEFAULT_TEMPERATURE",
+    "PAPER_TABLES",
     "SITE_NAMES",
     "RESIDUE_NAME",
     "PropaneModel",
@@ -50,6 +51,29 @@ __all__ = [
 
 #: Starting temperature in K.  The paper states none; 300 K is a conventional room-temperature choice.
 DEFAULT_TEMPERATURE = 300.0
+#: The published results of [1]_ for this model (section 5, Tables 2 and 3), by table number.  Protocol:
+#: BCC start, Table 1 parameters, RK5 steps of ``start_timestep_fs`` for the start, then the
+#: seventh-order predictor-corrector at ``timestep_fs``, NVE.  ``energy_variation_percent`` is the
+#: paper's "percentage variation in energy" over the run, ``max_scalar_product_deviation`` the
+#: largest |u_i.u_j - delta_ij| it reports; ``molecules`` and ``steps`` are the size and length of the run.
+PAPER_TABLES = {
+    2: {
+        "molecules": 2,
+        "steps": 3000,
+        "timestep_fs": 2.1,
+        "start_timestep_fs": 0.52,
+        "energy_variation_percent": 3e-8,
+        "max_scalar_product_deviation": 1e-14,
+    },
+    3: {
+        "molecules": 16,
+        "steps": 1000,
+        "timestep_fs": 2.1,
+        "start_timestep_fs": 0.52,
+        "energy_variation_percent": 1e-8,
+        "max_scalar_product_deviation": 1e-13,
+    },
+}
 #: Atom names of the three sites of one molecule, in site order (C1 = CH3, C2 = CH2, C3 = CH3).
 SITE_NAMES = ("C1", "C2", "C3")
 #: Residue name of one propane molecule in the Topology and PDB output.

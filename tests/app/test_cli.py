@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -29,12 +30,31 @@ def test_run_end_to_end_on_16_molecules(tmp_path, capsys):
         (["--platform", "Reference", "--cutoff", "1.2"], "exceeds half the box edge"),
         (["--method-typo"], "unrecognized arguments"),
         (["--integrator", "rk7"], "unknown integrator 'rk7'"),
+        (["--platform", "Reference", "--image-sum"], "--image-sum is a numpy-platform option"),
+        (["--platform", "Reference", "--start-timestep", "0.3"], "--start-timestep is a numpy-platform option"),
+        (["--cutoff", "1.0"], "--cutoff 1.0 nm exceeds half the box edge (0.928 nm)"),
+        (["--cutoff", "1.0"], "or --image-sum on the numpy platform"),
+        (["--switch-distance", "0.95"], "--switch-distance 0.95 nm must lie below --cutoff 0.9 nm"),
+        (["--platform", "Reference", "--switch-distance", "0.95"], "--switch-distance 0.95 nm"),
+        (["--density", "0"], "--density must be positive"),
+        (["--timestep", "-1"], "--timestep must be positive"),
+        (["--temperature", "-5"], "--temperature must not be negative"),
     ],
 )
 def test_bad_options_get_one_line_errors(arguments, message, capsys):
     assert main(["run", "--steps", "5", *arguments]) == 2
     error = capsys.readouterr().err.strip()
     assert message in error and "\n" not in error and "Traceback" not in error
+    # The command line's flags, not the Python API's argument names (image_sum=True, number_density).
+    assert not re.search(r"[a-z]_[a-z]", error), error
+
+
+def test_paper_figures_are_printed_for_the_paper_protocol_only(capsys):
+    assert main(["run"]) == 0
+    printed = capsys.readouterr().out
+    assert "(paper: 1e-08 %)" in printed and "(paper: 1e-13)" in printed
+    assert main(["run", "--steps", "100"]) == 0
+    assert "paper:" not in capsys.readouterr().out
 
 
 def test_zero_steps_and_unwritable_output(tmp_path, capsys):

@@ -9,7 +9,16 @@ import numpy as np
 import openmm
 import pytest
 
-from omm_axes.app.runs import ENERGY_COLUMNS, OUTPUT_FILES, PropaneRun, energy_statistics, run_propane
+from omm_axes.app.runs import (
+    ENERGY_COLUMNS,
+    OUTPUT_FILES,
+    PropaneRun,
+    energy_statistics,
+    paper_figures,
+    run_propane,
+)
+from omm_axes.models.propane import PAPER_TABLES, build_propane
+from omm_axes.units import BOLTZMANN
 
 
 def test_energy_statistics_of_a_known_series():
@@ -44,7 +53,9 @@ def test_openmm_run_writes_a_complete_output_folder(tmp_path, integrator):
     np.testing.assert_allclose(
         rows["total"], rows["potential"] + rows["kinetic_translational"] + rows["kinetic_rotational"]
     )
-    assert rows["temperature"][0] == pytest.approx(300.0, rel=1e-6)
+    # The builder's 300 K counts 6N - 3 degrees of freedom (zero total momentum); energies.csv counts
+    # OpenMM's 6N, the System having no CMMotionRemover.
+    assert rows["temperature"][0] == pytest.approx(300.0 * (6 * 16 - 3) / (6 * 16), rel=1e-6)
     trajectory = mdtraj.load(str(folder / "trajectory.dcd"), top=str(folder / "topology.pdb"))
     assert trajectory.n_frames == 4 and trajectory.n_residues == 16
     summary = json.loads((folder / "summary.json").read_text())
@@ -71,7 +82,7 @@ def test_openmm_run_writes_a_complete_output_folder(tmp_path, integrator):
         (dict(steps=0), "steps must be at least 1"),
         (dict(platform="Metal"), "unknown platform 'Metal'; available: numpy, Reference, CPU"),
         (dict(platform="Reference", cutoff=1.0), r"cutoff 1.0 nm exceeds half the box edge \(0.928 nm\)"),
-        (dict(integrator="verlet"), "verlet integrator needs an OpenMM platform"),
+        (dict(integrator="verlet"), "--integrator verlet needs an OpenMM platform"),
         (dict(integrator="leapfrog"), "unknown integrator 'leapfrog'"),
     ],
 )
@@ -79,3 +90,89 @@ def test_bad_settings_fail_before_anything_is_written(tmp_path, settings, messag
     with pytest.raises(ValueError, match=message):
         run_propane(PropaneRun(**settings), tmp_path / "out")
     assert not (tmp_path / "out").exists() and not (tmp_path / "out.partial").exists()
+
+
+def _openmm_rerun(folder, integrator, steps, interval):
+    """Rerun an output folder's start with plain OpenMM and a StateDataReporter; returns its temperatures (K)."""
+    import io
+
+    from openmm.app import StateDataReporter
+
+    from omm_axes.app.simulation import make_simulation
+
+    system = openmm.XmlSerializer.deserialize((folder / "system.xml").read_text())
+    state = openmm.XmlSerializer.deserialize((folder / "state0.xml").read_text())
+    topology = openmm.app.PDBFile(str(folder / "topology.pdb")).topology
+    simulation = make_simulation(system, topology, integrator, "Reference")
+    simulation.context.setState(state)
+    stream = io.StringIO()
+    simulation.reporters.append(StateDataReporter(stream, interval, step=True, temperature=True))
+    simulation.step(steps)
+    rows = np.genfromtxt(io.StringIO(stream.getvalue()), delimiter=",", skip_header=1)
+    return simulation, rows[:, 1]
+
+
+@pytest.mark.parametrize("integrator", ["paper", "verlet"])
+def test_energies_csv_temperature_is_the_one_openmm_reports(tmp_path, integrator):
+    """2 KE / (dof k_B) with OpenMM's dof (6 per rigid molecule, no CMMotionRemover): StateDataReporter's."""
+    from omm_axes import AxisIntegrator
+
+    folder = tmp_path / "run"
+    settings = PropaneRun(cells=2, steps=20, report_interval=10, platform="Reference", integrator=integrator)
+    run_propane(settings, folder)
+    rows = np.genfromtxt(folder / "energies.csv", delimiter=",", names=True)
+    if integrator == "paper":
+        rerun = AxisIntegrator(2.1 * openmm.unit.femtoseconds, method="paper")
+    else:
+        rerun = openmm.VerletIntegrator(2.1 * openmm.unit.femtoseconds)
+        rerun.setConstraintTolerance(1e-10)
+    simulation, reported = _openmm_rerun(folder, rerun, 20, 10)
+    np.testing.assert_allclose(rows["temperature"][1:], reported, rtol=1e-7)
+    system = simulation.system
+    assert not any(isinstance(force, openmm.CMMotionRemover) for force in system.getForces())
+    dof = 3 * system.getNumParticles() - system.getNumConstraints()
+    kinetic = rows["kinetic_translational"] + rows["kinetic_rotational"]
+    np.testing.assert_allclose(rows["temperature"], 2 * kinetic / (dof * BOLTZMANN), rtol=1e-12)
+
+
+def test_numpy_run_counts_degrees_of_freedom_as_the_integrator_does():
+    """The same start on the NumPy backend and in an AxisIntegrator: the same temperature."""
+    from omm_axes import AxisIntegrator
+    from omm_axes.app.simulation import make_simulation
+
+    numpy_run = run_propane(PropaneRun(cells=2, steps=1, report_interval=1))
+    box = build_propane(cells=2, temperature=300.0, seed=0)
+    system, topology, positions = box.to_openmm(0.9, 0.6)
+    integrator = AxisIntegrator(2.1 * openmm.unit.femtoseconds, method="paper")
+    simulation = make_simulation(
+        system, topology, integrator, "Reference", positions=positions, velocities=box.velocities
+    )
+    expected = simulation.integrator.computeSystemTemperature().value_in_unit(openmm.unit.kelvin)
+    assert numpy_run.energies["temperature"][0] == pytest.approx(expected, rel=1e-10)
+
+
+def test_start_timestep_is_honoured_on_the_numpy_platform():
+    result = run_propane(PropaneRun(cells=2, steps=10, report_interval=10, start_timestep_fs=0.26))
+    assert result.times[-1] == pytest.approx(7 * 0.00026 + 3 * 0.0021)
+
+
+@pytest.mark.parametrize(
+    "changes, table",
+    [
+        (dict(), 3),
+        (dict(cells=1, steps=3000, cutoff=0.98, image_sum=True, switch_distance=0.5), 2),
+        (dict(start_timestep_fs=0.52), 3),
+        (dict(platform="Reference"), 3),
+        (dict(steps=999), None),
+        (dict(timestep_fs=1.05), None),
+        (dict(integrator="rk5"), None),
+        (dict(integrator="verlet", platform="Reference"), None),
+        (dict(correction=None), None),
+        (dict(density=2.0), None),
+        (dict(cells=3), None),
+    ],
+)
+def test_paper_figures_only_for_the_paper_protocol(changes, table):
+    settings = PropaneRun(**changes)
+    molecules = 2 * settings.cells**3
+    assert paper_figures(settings, molecules) == (None if table is None else PAPER_TABLES[table])

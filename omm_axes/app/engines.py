@@ -1,0 +1,388 @@
+"""Run engines: one NVE run of a model, stepped and observed the same way whatever integrates it.
+
+:class:`RunEngine` is the interface the runs drive (``step``, ``observe``, ``positions_velocities``,
+``diagnostics``, ``write_start``); there is one class per kind of run:
+
+:class:`NumpyEngine`
+    :class:`~omm_axes.core.dynamics.AxisDynamics` with the model's NumPy force backend.
+:class:`AxisIntegratorEngine`
+    :class:`~omm_axes.openmm.integrator.AxisIntegrator` in an OpenMM ``Simulation``.
+:class:`VerletEngine`
+    OpenMM's ``VerletIntegrator`` with the System's constraints, started at the leapfrog
+    velocities of the same rigid state.
+
+What an engine needs from the model is a :class:`RunModel`. Temperatures follow OpenMM's count of
+degrees of freedom (:func:`degrees_of_freedom`), the one ``StateDataReporter`` and
+``AxisIntegrator.computeSystemTemperature`` use.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from omm_axes.core.dynamics import AxisDynamics
+from omm_axes.core.rigidbody import RigidBody, RigidBodySet
+from omm_axes.forces import ForceBackend
+from omm_axes.units import BOLTZMANN
+
+__all__ = [
+    "AxisIntegratorEngine",
+    "NumpyEngine",
+    "RunEngine",
+    "RunModel",
+    "VerletEngine",
+    "degrees_of_freedom",
+    "leapfrog_start",
+]
+
+
+@dataclass(frozen=True)
+class RunModel:
+    """What a run engine needs from a model of rigid molecules.
+
+    Attributes
+    ----------
+    bodies : list of RigidBody
+        One per molecule, sites in particle order.
+    positions, velocities : ndarray, shape=(n_sites, 3), dtype=float64
+        The start: site positions (nm) and velocities (nm/ps).
+    openmm_system : callable
+        ``() -> (system, topology, positions)``: the OpenMM System of the run (forces and
+        constraints), its Topology and positions.
+    write_pdb : callable
+        ``(path) -> None``: writes the start as a PDB file.
+    topology : callable
+        ``() -> openmm.app.Topology``, for the trajectory.
+    numpy_forces : callable or None
+        ``() -> ForceBackend``: the NumPy force backend of the run, where the model has one.
+    angle_error : callable or None
+        ``(positions) -> float``: the largest error of the molecules' angles (rad), for runs that
+        keep them by constraints.
+    constraint_solver : str
+        What OpenMM's integrators use for the model's constraints (for the summary).
+    """
+
+    bodies: list[RigidBody]
+    positions: NDArray[np.float64]
+    velocities: NDArray[np.float64]
+    openmm_system: Callable[[], tuple[Any, Any, Any]]
+    write_pdb: Callable[[Path], None]
+    topology: Callable[[], Any]
+    numpy_forces: Callable[[], ForceBackend] | None = None
+    angle_error: Callable[[NDArray], float] | None = None
+    constraint_solver: str = "OpenMM's constraint solver"
+
+
+class RunEngine(Protocol):
+    """One run, stepped and observed; :func:`~omm_axes.app.runs.run_propane` drives it.
+
+    Attributes: ``timestep`` (ps), ``step_count``, ``time`` (ps) and ``precision`` (of the forces).
+    """
+
+    timestep: float
+    step_count: int
+    time: float
+    precision: str
+
+    def step(self, steps: int) -> None:
+        """Advance by ``steps`` steps."""
+
+    def observe(self) -> dict[str, float]:
+        """One row of energies.csv: step, time_ps, energies (kJ/mol), temperature (K), constraint deviation."""
+
+    def positions_velocities(self) -> tuple[NDArray, NDArray]:
+        """Site positions (nm) and velocities (nm/ps) now, shape=(n_sites, 3) each."""
+
+    def diagnostics(self) -> dict[str, Any]:
+        """Constraint figures of the run so far, for the summary."""
+
+    def write_start(self, folder: Path) -> None:
+        """topology.pdb, system.xml and state0.xml in ``folder``: the start, rerunnable with plain OpenMM."""
+
+
+def degrees_of_freedom(bodies: RigidBodySet, system=None) -> int:
+    """Degrees of freedom as OpenMM counts them for the temperature.
+
+    6 per non-linear body, 5 per linear body, 3 per free particle (3 per particle minus the
+    constraints), minus 3 where the total momentum is removed, that is where ``system`` has a
+    ``CMMotionRemover``. :class:`~omm_axes.core.dynamics.AxisDynamics` alone never removes it
+    (``system=None``).
+    """
+    removed = 0
+    if system is not None:
+        import openmm
+
+        removed = 3 if any(isinstance(force, openmm.CMMotionRemover) for force in system.getForces()) else 0
+    return bodies.degrees_of_freedom - removed
+
+
+def leapfrog_start(context, timestep: float, tolerance: float) -> None:
+    """Turn the on-step velocities v(0) in ``context`` into a leapfrog start v(-h/2) = v(0) - (h/2) a(0).
+
+    OpenMM's VerletIntegrator takes the Context's velocities as half a step behind the positions
+    (and reports the kinetic energy of v + (h/2) a); shifting them back, tangent to the
+    constraints, makes it start from the same state as an integrator with on-step velocities.
+    """
+    state = context.getState(getVelocities=True, getForces=True)
+    system = context.getSystem()
+    masses = np.array([system.getParticleMass(i)._value for i in range(system.getNumParticles())])[:, None]
+    acceleration = state.getForces(asNumpy=True)._value / masses
+    context.setVelocities(state.getVelocities(asNumpy=True)._value - 0.5 * timestep * acceleration)
+    context.applyVelocityConstraints(tolerance)
+
+
+def _row(engine, potential: float, translational: float, rotational: float, deviation: float) -> dict[str, float]:
+    kinetic = translational + rotational
+    return {
+        "step": engine.step_count,
+        "time_ps": engine.time,
+        "potential": potential,
+        "kinetic_translational": translational,
+        "kinetic_rotational": rotational,
+        "total": potential + kinetic,
+        "temperature": 2.0 * kinetic / (engine.dof * BOLTZMANN),
+        "constraint_deviation": deviation,
+    }
+
+
+def _write_start(folder: Path, model: RunModel, timestep: float, positions: NDArray, velocities: NDArray) -> None:
+    import openmm
+
+    model.write_pdb(folder / "topology.pdb")
+    system, _, _ = model.openmm_system()
+    context = openmm.Context(system, openmm.VerletIntegrator(timestep), openmm.Platform.getPlatformByName("Reference"))
+    context.setPositions(positions)
+    context.setVelocities(velocities)
+    state = context.getState(getPositions=True, getVelocities=True)
+    (folder / "system.xml").write_text(openmm.XmlSerializer.serialize(system))
+    (folder / "state0.xml").write_text(openmm.XmlSerializer.serialize(state))
+
+
+def _axis_diagnostics(dynamics: AxisDynamics) -> dict[str, Any]:
+    found = dynamics.diagnostics()
+    keys = ("max_constraint_deviation", "max_constraint_deviation_before_correction", "force_evaluations")
+    return {key: found[key] for key in keys}
+
+
+class NumpyEngine:
+    """:class:`~omm_axes.core.dynamics.AxisDynamics` with the model's NumPy force backend (double precision).
+
+    Parameters
+    ----------
+    model : RunModel
+        Must have ``numpy_forces``.
+    method, form, correction
+        As for :class:`~omm_axes.core.dynamics.AxisDynamics`.
+    timestep, start_timestep : float
+        ps; ``start_timestep`` is the RK5 start of the paper scheme.
+    """
+
+    precision = "double"
+
+    def __init__(
+        self,
+        model: RunModel,
+        method: str,
+        timestep: float,
+        start_timestep: float,
+        form: str = "lagrangian",
+        correction: str | None = "paper",
+    ):
+        if model.numpy_forces is None:
+            raise ValueError("this model has no NumPy force backend; choose an OpenMM platform")
+        self.model = model
+        self.timestep = timestep
+        self.dynamics = AxisDynamics(
+            model.bodies,
+            model.numpy_forces(),
+            method=method,
+            timestep=timestep,
+            start_timestep=start_timestep,
+            form=form,
+            correction=correction,
+        )
+        self.dynamics.set_site_state(model.positions, model.velocities)
+        self.dof = degrees_of_freedom(self.dynamics.bodies)
+        self.step_count = 0
+        self.time = 0.0
+
+    def step(self, steps: int) -> None:
+        self.dynamics.step(steps)
+        self.time = self.dynamics.time
+        self.step_count += steps
+
+    def positions_velocities(self) -> tuple[NDArray, NDArray]:
+        return self.dynamics.site_positions(), self.dynamics.site_velocities()
+
+    def observe(self) -> dict[str, float]:
+        energies = self.dynamics.energies()
+        deviation = self.dynamics.diagnostics()["constraint_deviation"]
+        return _row(
+            self, energies["potential"], energies["kinetic_translational"], energies["kinetic_rotational"], deviation
+        )
+
+    def diagnostics(self) -> dict[str, Any]:
+        return _axis_diagnostics(self.dynamics)
+
+    def write_start(self, folder: Path) -> None:
+        _write_start(folder, self.model, self.timestep, *self.positions_velocities())
+
+
+class AxisIntegratorEngine:
+    """:class:`~omm_axes.openmm.integrator.AxisIntegrator` in a ``Simulation`` on an OpenMM platform.
+
+    Parameters
+    ----------
+    model : RunModel
+    platform : str
+        An OpenMM platform name.
+    method, form, correction
+        As for :class:`~omm_axes.openmm.integrator.AxisIntegrator`.
+    timestep : float
+        ps.
+    """
+
+    def __init__(
+        self,
+        model: RunModel,
+        platform: str,
+        method: str,
+        timestep: float,
+        form: str = "lagrangian",
+        correction: str | None = "paper",
+    ):
+        from omm_axes.app.simulation import make_simulation
+        from omm_axes.openmm.forces import platform_precision
+        from omm_axes.openmm.integrator import AxisIntegrator
+
+        self.model = model
+        self.timestep = timestep
+        system, topology, positions = model.openmm_system()
+        integrator = AxisIntegrator(timestep, method=method, form=form, correction=correction)
+        self.simulation = make_simulation(
+            system, topology, integrator, platform, positions=positions, velocities=model.velocities
+        )
+        integrator.prepare()
+        self.integrator = integrator
+        self.dof = degrees_of_freedom(integrator.dynamics.bodies, system)
+        self.precision = platform_precision(self.simulation.context)
+        self.step_count = 0
+        self.time = 0.0
+
+    def step(self, steps: int) -> None:
+        self.simulation.step(steps)
+        self.time = self.simulation.context.getState().getTime()._value
+        self.step_count += steps
+
+    def positions_velocities(self) -> tuple[NDArray, NDArray]:
+        state = self.simulation.context.getState(getPositions=True, getVelocities=True)
+        return state.getPositions(asNumpy=True)._value, state.getVelocities(asNumpy=True)._value
+
+    def observe(self) -> dict[str, float]:
+        potential = self.simulation.context.getState(getEnergy=True).getPotentialEnergy()._value
+        kinetic = self.integrator.kinetic_energies()
+        deviation = self.integrator.dynamics.diagnostics()["constraint_deviation"]
+        return _row(self, potential, kinetic["kinetic_translational"], kinetic["kinetic_rotational"], deviation)
+
+    def diagnostics(self) -> dict[str, Any]:
+        return _axis_diagnostics(self.integrator.dynamics)
+
+    def write_start(self, folder: Path) -> None:
+        _write_start(folder, self.model, self.timestep, *self.positions_velocities())
+
+
+class VerletEngine:
+    """OpenMM's ``VerletIntegrator`` with the System's constraints, from the same rigid start.
+
+    The start is made rigid by OpenMM's own solver and shifted to the leapfrog velocities v(-h/2)
+    (:func:`leapfrog_start`). The kinetic energy observed is the time-centred, constraint-projected
+    one OpenMM reports for this integrator, split into translation and rotation; the constraint
+    deviation is the largest bond-length error (nm) over the System's constraints.
+
+    Parameters
+    ----------
+    model : RunModel
+    platform : str
+        An OpenMM platform name.
+    timestep : float
+        ps.
+    constraint_tolerance : float
+        OpenMM's constraint tolerance.
+    """
+
+    def __init__(self, model: RunModel, platform: str, timestep: float, constraint_tolerance: float = 1e-10):
+        import openmm
+
+        from omm_axes.app.simulation import make_simulation
+        from omm_axes.openmm.forces import platform_precision
+
+        self.model = model
+        self.timestep = timestep
+        self.constraint_tolerance = constraint_tolerance
+        self.bodies = RigidBodySet(model.bodies)
+        system, topology, positions = model.openmm_system()
+        integrator = openmm.VerletIntegrator(timestep)
+        integrator.setConstraintTolerance(constraint_tolerance)
+        self.simulation = make_simulation(
+            system, topology, integrator, platform, positions=positions, velocities=model.velocities
+        )
+        context = self.simulation.context
+        context.applyConstraints(constraint_tolerance)
+        context.applyVelocityConstraints(constraint_tolerance)
+        leapfrog_start(context, timestep, constraint_tolerance)
+        constraints = [system.getConstraintParameters(i) for i in range(system.getNumConstraints())]
+        self._pairs = np.array([(i, j) for i, j, _ in constraints], dtype=int).reshape(-1, 2)
+        self._lengths = np.array([d._value if hasattr(d, "_value") else d for _, _, d in constraints])
+        self.dof = degrees_of_freedom(self.bodies, system)
+        self.precision = platform_precision(context)
+        self.step_count = 0
+        self.time = 0.0
+        self.max_angle_error = 0.0
+
+    def step(self, steps: int) -> None:
+        self.simulation.step(steps)
+        self.time = self.simulation.context.getState().getTime()._value
+        self.step_count += steps
+
+    def positions_velocities(self) -> tuple[NDArray, NDArray]:
+        state = self.simulation.context.getState(getPositions=True, getVelocities=True)
+        return state.getPositions(asNumpy=True)._value, state.getVelocities(asNumpy=True)._value
+
+    def observe(self) -> dict[str, float]:
+        state = self.simulation.context.getState(getEnergy=True, getPositions=True, getVelocities=True, getForces=True)
+        positions = state.getPositions(asNumpy=True)._value
+        # Leapfrog velocities are half a step behind: shift them by (h/2) a and take the rigid part
+        # (the mass-weighted projection, as OpenMM's velocity constraints do) - the kinetic energy
+        # OpenMM itself reports for VerletIntegrator, split in two.
+        velocities = state.getVelocities(asNumpy=True)._value
+        velocities = (
+            velocities + 0.5 * self.timestep * state.getForces(asNumpy=True)._value / self.bodies.site_masses[:, None]
+        )
+        _, _, center_velocities, axes_velocity = self.bodies.project_site_state(positions, velocities)
+        rigid = self.bodies.site_velocities(center_velocities, axes_velocity)
+        kinetic = 0.5 * float(self.bodies.site_masses @ np.sum(rigid**2, axis=1))
+        translational = 0.5 * float(self.bodies.masses @ np.sum(center_velocities**2, axis=1))
+        bonds = np.linalg.norm(positions[self._pairs[:, 0]] - positions[self._pairs[:, 1]], axis=1)
+        deviation = float(np.abs(bonds - self._lengths).max(initial=0.0))
+        if self.model.angle_error is not None:
+            self.max_angle_error = max(self.max_angle_error, self.model.angle_error(positions))
+        potential = state.getPotentialEnergy()._value
+        return _row(self, potential, translational, kinetic - translational, deviation)
+
+    def diagnostics(self) -> dict[str, Any]:
+        found: dict[str, Any] = {
+            "constraint_solver": self.model.constraint_solver,
+            "constraint_tolerance": self.constraint_tolerance,
+        }
+        if self.model.angle_error is not None:
+            found["max_angle_error_rad"] = self.max_angle_error
+        return found
+
+    def write_start(self, folder: Path) -> None:
+        _write_start(folder, self.model, self.timestep, *self.positions_velocities())
