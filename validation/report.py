@@ -126,7 +126,7 @@ def write_report(output: Path, timings: dict) -> Path:
         "uses propane with unequal bonds (C2-C3 0.160 nm), which SETTLE does not take. Verlet is started at "
         "v(-h/2) from the common rigid state, and its kinetic energy is the time-centred, constraint-projected "
         "one. The relative energy range is over |mean E|; on the CPU platform single-precision forces put a "
-        "floor near 1e-7 under every integrator.",
+        "floor under every integrator.",
         "",
         "![energy against timestep and cost](compare_energy.png)",
         "",

@@ -94,7 +94,9 @@ def _bench(args: argparse.Namespace) -> int:
     from omm_axes.openmm.forces import available_platforms
 
     if args.platform not in available_platforms():
-        raise ValueError(f"unknown platform {args.platform!r}; available: {', '.join(available_platforms())}")
+        raise ValueError(
+            f"--platform: unknown platform {args.platform!r}; available: {', '.join(available_platforms())}"
+        )
     make_output_folder(args.output)
     result = run_benchmark(
         args.molecules, args.contenders, args.platform, args.repetitions, args.seconds, _progress_printer(sys.stderr)
