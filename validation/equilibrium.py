@@ -7,7 +7,8 @@ every ``frame_ps``), with error bars from ``blocks`` contiguous blocks (standard
 block means):
 
 * site-site RDFs C1-C1 (CH3-CH3) and C2-C2 (CH2-CH2) (mdtraj);
-* translational and rotational temperature (equipartition: 3N - 3 and 3N degrees of freedom);
+* translational and rotational temperature (equipartition over OpenMM's degrees of freedom: 3N
+  each, the System having no CMMotionRemover);
 * the orientational autocorrelation C_1(t) of the principal axis u_1 (the C1-C3 direction);
 * the centre-of-mass mean squared displacement and the diffusion coefficient (MSD = 6 D t).
 
@@ -27,15 +28,16 @@ import mdtraj
 import numpy as np
 
 from omm_axes import analysis
-from omm_axes.app.runs import PropaneRun, RunEngine
+from omm_axes.app.runs import PropaneRun, make_engine, propane_model
 from omm_axes.models.propane import PropaneBox, build_propane
 from omm_axes.units import BOLTZMANN
 
 RESULTS = Path(__file__).parent / "results"
 
 
-def equilibrate(box: PropaneBox, temperature: float, time_ps: float, platform: str, cutoff: float,
-                switch: float) -> PropaneBox:  # fmt: skip
+def equilibrate(
+    box: PropaneBox, temperature: float, time_ps: float, platform: str, cutoff: float, switch: float
+) -> PropaneBox:
     """The box after ``time_ps`` of Langevin dynamics with constraints (friction 1/ps, 2 fs)."""
     import openmm
     from openmm import unit
@@ -53,8 +55,16 @@ def equilibrate(box: PropaneBox, temperature: float, time_ps: float, platform: s
     )
 
 
-def production(box: PropaneBox, integrator: str, time_ps: float, frame_ps: float, platform: str, cutoff: float,
-               switch: float, dt_fs: float = 2.1) -> dict:  # fmt: skip
+def production(
+    box: PropaneBox,
+    integrator: str,
+    time_ps: float,
+    frame_ps: float,
+    platform: str,
+    cutoff: float,
+    switch: float,
+    dt_fs: float = 2.1,
+) -> dict:
     """NVE from ``box``; returns frames (positions, nm) and per-frame translational/rotational kinetic energy."""
     settings = PropaneRun(
         cells=round((box.n_molecules / 2) ** (1 / 3)),
@@ -65,7 +75,7 @@ def production(box: PropaneBox, integrator: str, time_ps: float, frame_ps: float
         timestep_fs=dt_fs,
         steps=1,
     )
-    engine = RunEngine(settings, box)
+    engine = make_engine(settings, propane_model(box, settings))
     interval = max(1, round(frame_ps * 1000 / dt_fs))
     frames, translational, rotational, total = [], [], [], []
     for _ in range(int(round(time_ps / (interval * dt_fs * 1e-3)))):
@@ -105,14 +115,15 @@ def properties(box: PropaneBox, run: dict, blocks: int) -> dict:
     result: dict = {"frames": n_frames, "frame_ps": run["frame_ps"]}
     half_box = float(box.box.min()) / 2
     for pair in ("C1-C1", "C2-C2"):
-        r, g, error = analysis.compute_site_rdf(trajectory, pair, r_range=(0.0, min(1.2, half_box)), n_bins=60,
-                                                n_blocks=blocks)  # fmt: skip
+        r, g, error = analysis.compute_site_rdf(
+            trajectory, pair, r_range=(0.0, min(1.2, half_box)), n_bins=60, n_blocks=blocks
+        )
         result[f"rdf_{pair}"] = {
             "r_nm": r.tolist(),
             "g": g.tolist(),
             "g_err": None if error is None else error.tolist(),
         }
-    t_trans = 2 * run["kinetic_translational"] / ((3 * n - 3) * BOLTZMANN)
+    t_trans = 2 * run["kinetic_translational"] / (3 * n * BOLTZMANN)
     t_rot = 2 * run["kinetic_rotational"] / (3 * n * BOLTZMANN)
     result["temperature_translational_K"] = _block_mean(t_trans, blocks)
     result["temperature_rotational_K"] = _block_mean(t_rot, blocks)
@@ -178,8 +189,14 @@ def plot(report: dict, output: Path) -> str:
     names = list(report["runs"])
     for i, key in enumerate(("temperature_translational_K", "temperature_rotational_K")):
         values = [report["runs"][n][key] for n in names]
-        axes[2].errorbar(np.arange(len(names)) + 0.1 * i, [v[0] for v in values], yerr=[v[1] for v in values],
-                         fmt="o", capsize=3, label=key.split("_")[1])  # fmt: skip
+        axes[2].errorbar(
+            np.arange(len(names)) + 0.1 * i,
+            [v[0] for v in values],
+            yerr=[v[1] for v in values],
+            fmt="o",
+            capsize=3,
+            label=key.split("_")[1],
+        )
     axes[2].set_xticks(range(len(names)), names)
     axes[2].set_ylabel("temperature (K)")
     for ax in axes:
@@ -201,8 +218,15 @@ def run(quick: bool = False, platform: str = "CPU") -> dict:
     box = equilibrate(
         build_propane(cells, temperature, seed=0), temperature, equilibration_ps, platform, cutoff, switch
     )
-    report = {"molecules": box.n_molecules, "platform": platform, "temperature_K": temperature, "blocks": blocks,
-              "equilibration_ps": equilibration_ps, "production_ps": production_ps, "runs": {}}  # fmt: skip
+    report = {
+        "molecules": box.n_molecules,
+        "platform": platform,
+        "temperature_K": temperature,
+        "blocks": blocks,
+        "equilibration_ps": equilibration_ps,
+        "production_ps": production_ps,
+        "runs": {},
+    }
     for integrator in ("paper", "verlet"):
         trajectory = production(box, integrator, production_ps, frame_ps, platform, cutoff, switch)
         report["runs"][integrator] = properties(box, trajectory, blocks)

@@ -5,8 +5,8 @@ Runs, in order: the paper's tables (:mod:`paper`), the energy-conservation scan
 OpenMM's constrained Verlet (:mod:`compare`, which includes the equilibrium comparison of
 :mod:`equilibrium`), each writing its JSON and PNG files into the output folder;
 then writes ``report.md`` from those files, with the settings and package versions. ``--quick``
-runs every part in its quick form (about a minute on 2 cores); the full form about 45 minutes.
-A part whose results are already in the folder can be reused with ``--reuse``.
+runs every part in its quick form, on tiny systems and short runs. A part whose results are
+already in the folder can be reused with ``--reuse``.
 
 Usage: python validation/report.py [--quick] [--reuse] [--output validation/results]
 """
@@ -31,26 +31,25 @@ def _versions() -> dict:
 
     import omm_axes
 
-    return {"omm_axes": omm_axes.__version__, "openmm": openmm.__version__, "numpy": numpy.__version__,
-            "scipy": scipy.__version__, "mdtraj": mdtraj.__version__, "matplotlib": matplotlib.__version__,
-            "python": python_platform.python_version()}  # fmt: skip
+    return {
+        "omm_axes": omm_axes.__version__,
+        "openmm": openmm.__version__,
+        "numpy": numpy.__version__,
+        "scipy": scipy.__version__,
+        "mdtraj": mdtraj.__version__,
+        "matplotlib": matplotlib.__version__,
+        "python": python_platform.python_version(),
+    }
 
 
 def _run_parts(output: Path, quick: bool, reuse: bool) -> dict:
     from omm_axes_validation import compare, energy_conservation, paper, section33
 
-    flags = ["--quick"] if quick else []
     parts = {
-        "paper": (lambda: paper.main(["--output", str(output), *flags]), "paper.json"),
-        "energy scan": (
-            lambda: energy_conservation.main(["--output", str(output / "energy_conservation.json"), *flags]),
-            "energy_conservation.json",
-        ),
-        "section33": (
-            lambda: section33.main(["--output", str(output)] + (["--t-end", "8"] if quick else [])),
-            "section33.json",
-        ),
-        "compare": (lambda: compare.main(["--output", str(output), *flags]), "compare.json"),
+        "paper": (lambda: paper.write(output, quick), "paper.json"),
+        "energy scan": (lambda: energy_conservation.write(output, quick), "energy_conservation.json"),
+        "section33": (lambda: section33.write(output, t_end=8.0 if quick else 40.0), "section33.json"),
+        "compare": (lambda: compare.write(output, quick), "compare.json"),
     }
     timings = {}
     for name, (job, result_file) in parts.items():
@@ -127,7 +126,7 @@ def write_report(output: Path, timings: dict) -> Path:
         "uses propane with unequal bonds (C2-C3 0.160 nm), which SETTLE does not take. Verlet is started at "
         "v(-h/2) from the common rigid state, and its kinetic energy is the time-centred, constraint-projected "
         "one. The relative energy range is over |mean E|; on the CPU platform single-precision forces put a "
-        "floor near 1e-7 under every integrator.",
+        "floor under every integrator.",
         "",
         "![energy against timestep and cost](compare_energy.png)",
         "",
@@ -174,9 +173,11 @@ def write_report(output: Path, timings: dict) -> Path:
         "|---|---|---|---|",
     ]
     runs, verdict = equilibrium["runs"], equilibrium["agreement"]
-    for key, label in (("temperature_translational_K", "translational T (K)"),
-                       ("temperature_rotational_K", "rotational T (K)"),
-                       ("diffusion_nm2_per_ps", "D (nm^2/ps)")):  # fmt: skip
+    for key, label in (
+        ("temperature_translational_K", "translational T (K)"),
+        ("temperature_rotational_K", "rotational T (K)"),
+        ("diffusion_nm2_per_ps", "D (nm^2/ps)"),
+    ):
         (a, ea), (b, eb) = runs["paper"][key], runs["verlet"][key]
         lines.append(f"| {label} | {a:.4g} +- {ea:.2g} | {b:.4g} +- {eb:.2g} | {verdict[key]['agree']} |")
     for key, label in (("rdf_C1-C1", "RDF C1-C1"), ("rdf_C2-C2", "RDF C2-C2"), ("orientational_c1", "C_1(t) of u_1")):
