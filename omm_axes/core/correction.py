@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
+from typing import Literal, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,6 +36,7 @@ from omm_axes.core.vectors import cross, row_dots
 
 __all__ = [
     "CORRECTIONS",
+    "PositionCorrection",
     "complete_axes",
     "constraint_deviation",
     "max_constraint_deviation",
@@ -100,10 +103,34 @@ def correct_axes(axes: NDArray, dynamical: NDArray, gram: NDArray | None = None)
 ROUND_OFF_DEVIATION = 1e-15
 
 
+@overload
 def correct_axes_to_round_off(
-    axes: NDArray, dynamical: NDArray, gram: NDArray | None = None, max_iterations: int = 4,
+    axes: NDArray,
+    dynamical: NDArray,
+    gram: NDArray | None = None,
+    max_iterations: int = 4,
+    return_deviation: Literal[False] = False,
+) -> NDArray[np.float64]: ...
+
+
+@overload
+def correct_axes_to_round_off(
+    axes: NDArray,
+    dynamical: NDArray,
+    gram: NDArray | None = None,
+    max_iterations: int = 4,
+    *,
+    return_deviation: Literal[True],
+) -> tuple[NDArray[np.float64], float]: ...
+
+
+def correct_axes_to_round_off(
+    axes: NDArray,
+    dynamical: NDArray,
+    gram: NDArray | None = None,
+    max_iterations: int = 4,
     return_deviation: bool = False,
-) -> NDArray[np.float64] | tuple[NDArray[np.float64], float]:  # fmt: skip
+) -> NDArray[np.float64] | tuple[NDArray[np.float64], float]:
     """(4.1)-(4.2), repeated while the deviation exceeds round-off (at most ``max_iterations`` times).
 
     One application leaves a residual of second order in the deviation: enough after a smooth
@@ -209,5 +236,12 @@ def complete_axes(
     return axes, velocity
 
 
+#: (axes (n, 3, 3), pair mask (n, 3, 3), Gram matrix u_i.u_j or None) -> corrected axes (n, 3, 3).
+PositionCorrection = Callable[[NDArray, NDArray, NDArray | None], NDArray[np.float64]]
+
 #: Position corrections by name; None switches the correction off (for studies of drift).
-CORRECTIONS = {"paper": correct_axes_to_round_off, "exact": orthonormalize_axes, None: None}
+CORRECTIONS: dict[str | None, PositionCorrection | None] = {
+    "paper": correct_axes_to_round_off,
+    "exact": orthonormalize_axes,
+    None: None,
+}

@@ -19,14 +19,28 @@ from numpy.typing import NDArray
 
 from omm_axes.core import correction as corr
 from omm_axes.core import equations as eq
-from omm_axes.core.forms import FORMS, HamiltonianForm, scheme_options
+from omm_axes.core.checkpoint import DynamicsCheckpoint, HistoryLayout
+from omm_axes.core.forms import FORMS, PositionCorrection
 from omm_axes.core.rigidbody import RigidBody, RigidBodySet
-from omm_axes.core.schemes import PredictorCorrector, make_method
+from omm_axes.core.schemes import Scheme, make_method
+from omm_axes.core.settings import DynamicsSettings, validate_settings
 from omm_axes.core.vectors import cross, row_dots
 from omm_axes.forces import ForceBackend, as_force_backend
 from omm_axes.units import BOLTZMANN, FEMTOSECOND, to_md, to_md_array
 
-__all__ = ["FORMS", "AxisDynamics", "RigidState"]
+__all__ = ["FORMS", "AxisDynamics", "DynamicsCheckpoint", "RigidState", "validate_settings"]
+
+
+def _checked_array(value: Any, shape: tuple[int, ...], name: str, row: str) -> NDArray[np.float64]:
+    """``value`` as a float64 array of ``shape``; raises naming the first non-finite ``row`` (site, body)."""
+    array = np.asarray(value, dtype=float)
+    if array.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {array.shape}")
+    finite = np.isfinite(array).reshape(shape[0], -1).all(axis=1)
+    if not finite.all():
+        bad = int(np.flatnonzero(~finite)[0])
+        raise ValueError(f"{name} must be finite; {row} {bad} is {array[bad].tolist()}")
+    return array
 
 
 @dataclass(frozen=True)
@@ -109,34 +123,26 @@ class AxisDynamics:
         correction: str | None = "paper",
         method_options: dict[str, Any] | None = None,
     ):
-        body_set = bodies if isinstance(bodies, RigidBodySet) else RigidBodySet(bodies)
+        body_set = bodies if isinstance(bodies, RigidBodySet) else RigidBodySet(list(bodies))
         backend = as_force_backend(forces)
-        timestep = to_md(timestep, "time", "timestep")
-        start_timestep = to_md(start_timestep, "time", "start_timestep")
-        if timestep <= 0 or start_timestep <= 0:
-            raise ValueError(
-                f"timesteps must be positive, got timestep={timestep} ps, start_timestep={start_timestep} ps"
-            )
-        if form not in FORMS:
-            raise ValueError(f"unknown form {form!r}; choose one of: {', '.join(FORMS)}")
-        if correction not in corr.CORRECTIONS:
-            raise ValueError(f"unknown correction {correction!r}; choose one of: 'paper', 'exact', None")
-        self.form = FORMS[form](body_set, backend)
-        options = scheme_options(method, form, method_options)
-        if options.get("variant") == "gear":
-            options["layout"] = self.form.second_order_layout
-        self._method_settings = dict(
-            name=method,
-            timestep=timestep,
-            start_timestep=start_timestep,
-            start_steps=int(start_steps),
-            **options,
+        self.settings: DynamicsSettings = validate_settings(
+            method,
+            form,
+            correction,
+            to_md(timestep, "time", "timestep"),
+            to_md(start_timestep, "time", "start_timestep"),
+            start_steps,
+            method_options,
         )
-        self._method = make_method(**self._method_settings)  # validates the name and options
+        self.form = FORMS[form](body_set, backend)
+        self._method_settings = self.settings.scheme_arguments()
+        if self.settings.variant == "gear":
+            self._method_settings["layout"] = self.form.second_order_layout
+        self._method: Scheme = make_method(**self._method_settings)
         self.bodies = body_set
         self.forces = backend
         self.correction = correction
-        self._position_correction = corr.CORRECTIONS[correction]
+        self._position_correction: PositionCorrection | None = corr.CORRECTIONS[correction]
         self.time = 0.0
         self.step_count = 0
         self._reset_diagnostics()
@@ -155,6 +161,7 @@ class AxisDynamics:
 
     @property
     def method(self) -> str:
+        """Name of the scheme (``"paper"``, ``"rk5"``, ``"rk4"``)."""
         return self._method.name
 
     @property
@@ -183,6 +190,8 @@ class AxisDynamics:
         if self.correction == "paper":
             axes, self._corrected_deviation = corr.correct_axes_to_round_off(axes, pairs, gram, return_deviation=True)
             return axes
+        if self._position_correction is None:
+            raise RuntimeError("no position correction is set: correction=None skips this call")
         return self._position_correction(axes, pairs, gram)
 
     def _stored_deviation(self) -> float:
@@ -194,22 +203,27 @@ class AxisDynamics:
         """A copy of the current rigid-body state."""
         centers, second, axes, axes_second = (part.copy() for part in self.form.unpack(self._y))
         center_velocities, axes_velocity = self.form.velocities(self._y)
-        momenta = axes_second if isinstance(self.form, HamiltonianForm) else None
+        momenta = self.form.axes_momenta(self._y)
         return RigidState(self.time, centers, center_velocities.copy(), axes, axes_velocity.copy(), momenta)
 
     def set_state(self, state: RigidState) -> None:
-        """Start from a rigid-body state (the scheme's history restarts; time is taken from ``state``)."""
+        """Start from a rigid-body state (the scheme's history restarts; time is taken from ``state``).
+
+        ``state.axes_momenta`` is used by a form whose state holds them (the Hamiltonian form).
+        """
         n = self.bodies.n_bodies
-        arrays = [np.asarray(a, dtype=float) for a in (state.centers, state.center_velocities)]
-        axes = [np.asarray(a, dtype=float) for a in (state.axes, state.axes_velocity)]
-        if any(a.shape != (n, 3) for a in arrays) or any(a.shape != (n, 3, 3) for a in axes):
-            raise ValueError(f"state arrays must have shapes ({n}, 3) and ({n}, 3, 3) for {n} bodies")
-        if not all(np.all(np.isfinite(a)) for a in arrays + axes):
-            raise ValueError("state contains NaN or infinite values")
-        y = self.form.from_velocities(arrays[0], arrays[1], axes[0], axes[1])
-        if state.axes_momenta is not None and isinstance(self.form, HamiltonianForm):
-            centers, momentum, axes_, _ = self.form.unpack(y)
-            y = self.form.pack(centers, momentum, axes_, np.asarray(state.axes_momenta, dtype=float))
+        centers, center_velocities = (
+            _checked_array(value, (n, 3), name, "body")
+            for name, value in (("centers", state.centers), ("center_velocities", state.center_velocities))
+        )
+        axes, axes_velocity = (
+            _checked_array(value, (n, 3, 3), name, "body")
+            for name, value in (("axes", state.axes), ("axes_velocity", state.axes_velocity))
+        )
+        momenta = None
+        if state.axes_momenta is not None:
+            momenta = _checked_array(state.axes_momenta, (n, 3, 3), "axes_momenta", "body")
+        y = self.form.from_rigid_state(centers, center_velocities, axes, axes_velocity, momenta)
         self._restart(self.form.correct(y, corr.orthonormalize_axes), float(state.time))
 
     def set_site_state(self, positions: Any, velocities: Any = None) -> None:
@@ -226,17 +240,10 @@ class AxisDynamics:
         (:meth:`RigidBodySet.project_site_state`). The scheme's history restarts (the paper
         scheme begins again with its Runge-Kutta start); time and step count are kept.
         """
-        n_sites = self.bodies.n_sites
-        positions = to_md_array(positions, "length", "positions")
-        velocities = None if velocities is None else to_md_array(velocities, "velocity", "velocities")
-        for name, array in (("positions", positions), ("velocities", velocities)):
-            if array is None:
-                continue
-            if array.shape != (n_sites, 3):
-                raise ValueError(f"{name} must have shape ({n_sites}, 3), got {array.shape}")
-            if not np.all(np.isfinite(array)):
-                bad = int(np.flatnonzero(~np.all(np.isfinite(array), axis=1))[0])
-                raise ValueError(f"{name} must be finite; site {bad} is {array[bad].tolist()}")
+        shape = (self.bodies.n_sites, 3)
+        positions = _checked_array(to_md_array(positions, "length", "positions"), shape, "positions", "site")
+        if velocities is not None:
+            velocities = _checked_array(to_md_array(velocities, "velocity", "velocities"), shape, "velocities", "site")
         centers, axes, center_velocities, axes_velocity = self.bodies.project_site_state(positions, velocities)
         y = self.form.from_velocities(centers, center_velocities, axes, axes_velocity)
         self._restart(self.form.correct(y, corr.orthonormalize_axes), self.time)
@@ -250,65 +257,58 @@ class AxisDynamics:
     @property
     def variant(self) -> str | None:
         """The predictor-corrector's variant ("gear" or "adams"), None for a Runge-Kutta scheme."""
-        return self._method.variant if isinstance(self._method, PredictorCorrector) else None
+        return self._method.variant
 
     @property
-    def history_layout(self) -> str:
-        """Layout of the scheme's history vectors: ``"state"`` (like y) or ``"positions"`` (like (R, U))."""
-        return self._method.history_layout if isinstance(self._method, PredictorCorrector) else "state"
+    def history_layout(self) -> HistoryLayout:
+        """The scheme's history: most rows held, and whether they are like y or like (R, U)."""
+        return self._method.history_layout
 
-    def checkpoint(self) -> dict[str, Any]:
-        """Everything needed to continue bit-identically: state, scheme history, time, counters.
+    def checkpoint(self) -> DynamicsCheckpoint:
+        """Everything needed to continue bit-identically: state, scheme history, time, counters, settings.
 
         Arrays hold only the informative components (:meth:`Form.compact`), at most 6 numbers
         per site per vector, so that they fit the per-particle storage of an OpenMM checkpoint.
         """
-        history = self._method.get_state(copy=False)  # compact() copies
-        layout = self.history_layout
-        return {
-            "time": self.time,
-            "step_count": self.step_count,
-            "state": self.form.compact(self._y),
-            "steps_taken": history.get("steps_taken", 0),
-            "variant": self.variant,
-            "start_derivatives": [self.form.compact(d, layout) for d in history.get("start_derivatives", [])],
-            "nordsieck": None if history.get("nordsieck") is None else self.form.compact(history["nordsieck"], layout),
-            "max_deviation": self._max_deviation,
-            "max_deviation_before": self._max_deviation_before,
-            "force_evaluations": self.form.force_evaluations,
-        }
-
-    def restore(self, checkpoint: dict[str, Any]) -> None:
-        """Continue from :meth:`checkpoint` output (of a dynamics with the same bodies, form and scheme)."""
-        state = np.asarray(checkpoint["state"], dtype=float)
-        if state.shape != (self.form.compact_size(),):
-            raise ValueError("the checkpoint does not match these bodies (different number of degrees of freedom)")
-        if checkpoint.get("variant", self.variant) != self.variant:
-            raise ValueError(
-                f"the checkpoint was made with the {checkpoint['variant']} scheme, this dynamics uses "
-                f"{self.variant}: make it with method_options={{'variant': {checkpoint['variant']!r}}}"
-            )
-        method = make_method(**self._method_settings)
-        layout = self.history_layout
-        nordsieck = checkpoint.get("nordsieck")
-        method.set_state(
-            {
-                "steps_taken": int(checkpoint.get("steps_taken", 0)),
-                "start_derivatives": [
-                    self.form.expand(np.asarray(d), layout) for d in checkpoint.get("start_derivatives", [])
-                ],
-                "nordsieck": None if nordsieck is None else self.form.expand(np.asarray(nordsieck), layout),
-            }
+        vectors = self.history_layout.vectors
+        history = self._method.get_history(copy=False)  # compact() copies
+        return DynamicsCheckpoint(
+            time=self.time,
+            step_count=self.step_count,
+            state=self.form.compact(self._y),
+            history=history.map(lambda rows: self.form.compact(rows, vectors)),
+            max_deviation=self._max_deviation,
+            max_deviation_before=self._max_deviation_before,
+            force_evaluations=self.form.force_evaluations,
+            method=self.method,
+            variant=self.variant,
+            form=self.form.name,
+            timestep=self.timestep,
         )
+
+    def restore(self, checkpoint: DynamicsCheckpoint) -> None:
+        """Continue from :meth:`checkpoint` output of a dynamics with the same bodies and settings."""
+        state = np.asarray(checkpoint.state, dtype=float)
+        if state.shape != (self.form.compact_size(),):
+            raise ValueError(
+                f"the checkpoint holds a state of {state.size} numbers, these bodies need "
+                f"{self.form.compact_size()}: restore it into a dynamics of the bodies it was made with"
+            )
+        mismatch = checkpoint.mismatch(self.method, self.variant, self.form.name, self.timestep)
+        if mismatch is not None:
+            raise ValueError(mismatch)
+        method = make_method(**self._method_settings)
+        vectors = method.history_layout.vectors
+        method.set_history(checkpoint.history.map(lambda rows: self.form.expand(np.asarray(rows), vectors)))
         self._method = method
-        self.time = float(checkpoint["time"])
-        self.step_count = int(checkpoint["step_count"])
+        self.time = float(checkpoint.time)
+        self.step_count = int(checkpoint.step_count)
         self._y = self.form.complete(self.form.expand(state))
         self._version += 1
         self._deviation_before = 0.0
-        self._max_deviation = float(checkpoint.get("max_deviation", 0.0))
-        self._max_deviation_before = float(checkpoint.get("max_deviation_before", 0.0))
-        self.form.force_evaluations = int(checkpoint.get("force_evaluations", 0))
+        self._max_deviation = float(checkpoint.max_deviation)
+        self._max_deviation_before = float(checkpoint.max_deviation_before)
+        self.form.force_evaluations = int(checkpoint.force_evaluations)
 
     def site_positions(self) -> NDArray[np.float64]:
         """Site positions r_i = R + sum_k x_ik u_k (2.14), shape (n_sites, 3), nm."""
@@ -380,13 +380,15 @@ class AxisDynamics:
         }
 
     def energies(self) -> dict[str, float]:
-        """Kinetic (3.6), split into translational and rotational, potential and total energy, kJ/mol."""
+        """Kinetic (3.6), split into translational and rotational, potential and total energy, kJ/mol.
+
+        Also the form's own (:meth:`Form.form_energies`): ``"hamiltonian"`` in the Hamiltonian form.
+        """
         result = self.kinetic_energies()
         potential = self.potential_energy()
         result["potential"] = potential
         result["total"] = result["kinetic"] + potential
-        if isinstance(self.form, HamiltonianForm):
-            result["hamiltonian"] = self.form.hamiltonian_kinetic(self._y) + potential
+        result.update(self.form.form_energies(self._y, potential))
         return result
 
     def temperature(self, removed_degrees_of_freedom: int = 3) -> float:
@@ -407,7 +409,7 @@ class AxisDynamics:
         spin = eq.angular_momentum(axes, axes_velocity, self.bodies.lambdas)
         return (orbital + spin).sum(axis=0)
 
-    def diagnostics(self) -> dict[str, float | int | str]:
+    def diagnostics(self) -> dict[str, float | int | str | None]:
         """Constraint deviations (stored, and before the correction; last step and maximum so far) and counters.
 
         ``constraint_deviation`` is max |u_i.u_j - delta_ij| over bodies and pairs of dynamical

@@ -9,7 +9,7 @@ correction, the deviation of what is stored.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from abc import ABC, abstractmethod
 from typing import Any
 
 import numpy as np
@@ -17,15 +17,30 @@ from numpy.typing import NDArray
 
 from omm_axes.core import correction as corr
 from omm_axes.core import equations as eq
+from omm_axes.core.checkpoint import HistoryVectors
+from omm_axes.core.correction import PositionCorrection
 from omm_axes.core.rigidbody import RigidBodySet
 from omm_axes.core.schemes import SecondOrderLayout
 from omm_axes.forces import ForceBackend, forces_only
 
-__all__ = ["FORMS", "Form", "HamiltonianForm", "LagrangianForm", "scheme_options"]
+__all__ = ["FORMS", "Form", "HamiltonianForm", "LagrangianForm", "PositionCorrection", "scheme_options"]
 
 
-class Form:
-    """Layout of the state vector (R, second, U, axis second), shared by both forms."""
+class Form(ABC):
+    """The equations of motion in one form, and the layout of their state vector.
+
+    The state y is (R, second, U, axis second) flattened: centres (n, 3), their rate (R-dot or
+    P), axes (n, 3, 3) with rows u_k, and their rate (u-dot or p). The subclasses define what
+    the engine calls: :meth:`from_velocities`, :meth:`velocities`, :meth:`derivative` and
+    :meth:`correct`; the form-specific observables (:meth:`axes_momenta`,
+    :meth:`form_energies`) have defaults here.
+
+    Parameters
+    ----------
+    bodies : RigidBodySet
+    forces : ForceBackend
+        Site positions (n_sites, 3) nm -> (energy kJ/mol, forces (n_sites, 3) kJ/mol/nm).
+    """
 
     name = ""
 
@@ -51,7 +66,7 @@ class Form:
     second_order = False
     second_order_layout: SecondOrderLayout | None = None
 
-    def compact(self, vectors: NDArray, layout: str = "state") -> NDArray:
+    def compact(self, vectors: NDArray, layout: HistoryVectors = "state") -> NDArray:
         """Only the components that carry information: R, its rate, and the dynamical axes' rows.
 
         At most 6 numbers per site (a body of M sites has at most M - 1 dynamical axes), 3 for
@@ -59,10 +74,11 @@ class Form:
         """
         return np.take(vectors, self._compact_indices[layout], axis=-1)
 
-    def compact_size(self, layout: str = "state") -> int:
+    def compact_size(self, layout: HistoryVectors = "state") -> int:
+        """Length of a compact vector of ``layout``."""
         return int(self._compact_indices[layout].size)
 
-    def expand(self, compact: NDArray, layout: str = "state") -> NDArray:
+    def expand(self, compact: NDArray, layout: HistoryVectors = "state") -> NDArray:
         """Inverse of :meth:`compact`, with zeros for the non-dynamical rows."""
         mask = self._compact_masks[layout]
         full = np.zeros(compact.shape[:-1] + (mask.size,))
@@ -81,6 +97,7 @@ class Form:
 
     @staticmethod
     def pack(*parts: NDArray) -> NDArray:
+        """The state vector of (R, rate of R, axes, rate of axes); inverse of :meth:`unpack`."""
         return np.concatenate([part.ravel() for part in parts])
 
     def generalized_forces(self, centers: NDArray, axes: NDArray) -> tuple[NDArray, NDArray]:
@@ -102,6 +119,45 @@ class Form:
     def _completion_velocity(self, axes_second: NDArray) -> NDArray | None:
         return axes_second
 
+    @abstractmethod
+    def from_velocities(
+        self, centers: NDArray, center_velocities: NDArray, axes: NDArray, axes_velocity: NDArray
+    ) -> NDArray:
+        """The state vector of R (n, 3) nm, R-dot (n, 3) nm/ps, axes (n, 3, 3) and u-dot (n, 3, 3) 1/ps."""
+
+    def from_rigid_state(
+        self,
+        centers: NDArray,
+        center_velocities: NDArray,
+        axes: NDArray,
+        axes_velocity: NDArray,
+        axes_momenta: NDArray | None = None,
+    ) -> NDArray:
+        """As :meth:`from_velocities`; a form whose state holds the axes' momenta takes ``axes_momenta`` if given."""
+        return self.from_velocities(centers, center_velocities, axes, axes_velocity)
+
+    @abstractmethod
+    def velocities(self, y: NDArray) -> tuple[NDArray, NDArray]:
+        """R-dot (n, 3) nm/ps and u-dot (n, 3, 3) 1/ps of the state ``y``."""
+
+    @abstractmethod
+    def derivative(self, y: NDArray) -> NDArray:
+        """y' = f(y), a new array like ``y``; one force evaluation."""
+
+    @abstractmethod
+    def correct(
+        self, y: NDArray, position_correction: PositionCorrection | None, gram: NDArray | None = None
+    ) -> NDArray:
+        """The section-4 correction of ``y`` (None: completion only); ``gram`` is u_i.u_j of ``y``'s axes if known."""
+
+    def axes_momenta(self, y: NDArray) -> NDArray | None:
+        """The axes' momenta p_k (n, 3, 3) dalton nm^2/ps if the state holds them (a copy), else None."""
+        return None
+
+    def form_energies(self, y: NDArray, potential: float) -> dict[str, float]:
+        """Energies (kJ/mol) that only this form defines, given the potential energy; none by default."""
+        return {}
+
 
 class LagrangianForm(Form):
     """y = (R, R-dot, u, u-dot); eqs. (3.11)-(3.14) and m R-ddot = F_R."""
@@ -115,7 +171,9 @@ class LagrangianForm(Form):
         n = bodies.n_bodies
         self.second_order_layout = SecondOrderLayout(((0, 3 * n), (6 * n, 15 * n)), ((3 * n, 6 * n), (15 * n, 24 * n)))
 
-    def from_velocities(self, centers, center_velocities, axes, axes_velocity) -> NDArray:
+    def from_velocities(
+        self, centers: NDArray, center_velocities: NDArray, axes: NDArray, axes_velocity: NDArray
+    ) -> NDArray:
         return self.pack(centers, center_velocities, axes, axes_velocity)
 
     def velocities(self, y: NDArray) -> tuple[NDArray, NDArray]:
@@ -131,7 +189,9 @@ class LagrangianForm(Form):
         )
         return self.pack(center_velocities, center_forces / b.masses[:, None], axes_velocity, acceleration)
 
-    def correct(self, y: NDArray, position_correction: Callable | None, gram: NDArray | None = None) -> NDArray:
+    def correct(
+        self, y: NDArray, position_correction: PositionCorrection | None, gram: NDArray | None = None
+    ) -> NDArray:
         if position_correction is None:
             return self.complete(y)
         centers, center_velocities, axes, axes_velocity = self.unpack(y)
@@ -149,10 +209,25 @@ class HamiltonianForm(Form):
         super().__init__(bodies, forces)
         self._weights = eq.pair_weights(bodies.lambdas, bodies.dynamical)  # lambdas only: computed once
 
-    def from_velocities(self, centers, center_velocities, axes, axes_velocity) -> NDArray:
+    def from_velocities(
+        self, centers: NDArray, center_velocities: NDArray, axes: NDArray, axes_velocity: NDArray
+    ) -> NDArray:
         b = self.bodies
         momenta = eq.momenta_from_velocities(axes_velocity, b.lambdas)
         return self.pack(centers, center_velocities * b.masses[:, None], axes, momenta)
+
+    def from_rigid_state(
+        self,
+        centers: NDArray,
+        center_velocities: NDArray,
+        axes: NDArray,
+        axes_velocity: NDArray,
+        axes_momenta: NDArray | None = None,
+    ) -> NDArray:
+        """As :meth:`from_velocities`, with the momenta p_k (n, 3, 3) taken as given unless None."""
+        if axes_momenta is None:
+            return self.from_velocities(centers, center_velocities, axes, axes_velocity)
+        return self.pack(centers, center_velocities * self.bodies.masses[:, None], axes, axes_momenta)
 
     def _axes_velocity(self, axes: NDArray, momenta: NDArray) -> NDArray:
         b = self.bodies
@@ -161,7 +236,9 @@ class HamiltonianForm(Form):
 
     def velocities(self, y: NDArray) -> tuple[NDArray, NDArray]:
         _, momentum, axes, momenta = self.unpack(y)
-        axes, velocity = corr.complete_axes(axes, self.bodies.n_axes, self._axes_velocity(axes, momenta))
+        _, velocity = corr.complete_axes(axes, self.bodies.n_axes, self._axes_velocity(axes, momenta))
+        if velocity is None:  # complete_axes returns the velocity it is given
+            raise RuntimeError("axis velocities were lost in the completion")
         return momentum / self.bodies.masses[:, None], velocity
 
     def derivative(self, y: NDArray) -> NDArray:
@@ -176,7 +253,9 @@ class HamiltonianForm(Form):
     def _completion_velocity(self, axes_second: NDArray) -> NDArray | None:
         return None  # momenta of non-dynamical axes stay zero
 
-    def correct(self, y: NDArray, position_correction: Callable | None, gram: NDArray | None = None) -> NDArray:
+    def correct(
+        self, y: NDArray, position_correction: PositionCorrection | None, gram: NDArray | None = None
+    ) -> NDArray:
         # Velocities from (3.21b) are tangent to the constraints by construction, so
         # (4.3)-(4.4) has no counterpart here; the momenta are kept as they are.
         if position_correction is not None:
@@ -185,7 +264,16 @@ class HamiltonianForm(Form):
             return self.complete(corrected, in_place=True)
         return self.complete(y)
 
+    def axes_momenta(self, y: NDArray) -> NDArray:
+        """The axes' momenta p_k (n, 3, 3) dalton nm^2/ps of the state ``y`` (a copy)."""
+        return self.unpack(y)[3].copy()
+
+    def form_energies(self, y: NDArray, potential: float) -> dict[str, float]:
+        """``"hamiltonian"``: H* = T(P, p) + V with the rotational part (3.20), conserved by these equations."""
+        return {"hamiltonian": self.hamiltonian_kinetic(y) + potential}
+
     def hamiltonian_kinetic(self, y: NDArray) -> float:
+        """Kinetic energy of the Hamiltonian (kJ/mol) from the momenta P and p_k of ``y``."""
         _, momentum, axes, momenta = self.unpack(y)
         b = self.bodies
         translational = 0.5 * np.sum(momentum**2 / b.masses[:, None])
@@ -193,7 +281,7 @@ class HamiltonianForm(Form):
 
 
 #: Forms of the equations of motion by name.
-FORMS = {"lagrangian": LagrangianForm, "hamiltonian": HamiltonianForm}
+FORMS: dict[str, type[Form]] = {"lagrangian": LagrangianForm, "hamiltonian": HamiltonianForm}
 
 
 def scheme_options(method: str, form: str, method_options: dict[str, Any] | None) -> dict[str, Any]:

@@ -23,10 +23,13 @@ integrator and OpenMM's constrained integrators start from the same state; the s
 starts again.
 
 Checkpoints. The integrator keeps its exact state and its scheme's history (the Runge-Kutta
-start values or the predictor-corrector's Nordsieck vector) in per-particle variables of the
-CustomIntegrator, which OpenMM writes into checkpoints: ``simulation.saveCheckpoint`` /
-``loadCheckpoint`` continue a run bit-identically on the same platform (on the CPU platform with
-one thread: with several, OpenMM's own force summation order varies between calls).
+start values or the predictor-corrector's Nordsieck vector), that is the
+:class:`~omm_axes.core.checkpoint.DynamicsCheckpoint` of its dynamics, in per-particle and
+global variables of the CustomIntegrator, which OpenMM writes into checkpoints:
+``simulation.saveCheckpoint`` / ``loadCheckpoint`` continue a run bit-identically on the same
+platform (on the CPU platform with one thread: with several, OpenMM's own force summation order
+varies between calls). The number of variables comes from the scheme's
+:class:`~omm_axes.core.checkpoint.HistoryLayout`, known from the settings alone.
 
 The paper scheme and OpenMM's step. One ``step`` is always one step of the integrator's step
 size h, so that time and step count match a ``VerletIntegrator``. The Runge-Kutta start therefore
@@ -45,17 +48,20 @@ from __future__ import annotations
 
 import gc
 import weakref
-from typing import Any
+from collections.abc import Mapping
+from typing import Any, NoReturn
 
 import numpy as np
 import openmm
 import openmm.unit as unit
+from numpy.typing import NDArray
 
-from omm_axes.core.correction import CORRECTIONS
+from omm_axes.core.checkpoint import DynamicsCheckpoint, SchemeHistory
 from omm_axes.core.dynamics import AxisDynamics
-from omm_axes.core.forms import FORMS, scheme_options
+from omm_axes.core.forms import FORMS
 from omm_axes.core.rigidbody import RigidBody
-from omm_axes.core.schemes import METHODS, PredictorCorrector
+from omm_axes.core.schemes import METHODS, PREDICTOR_CORRECTORS
+from omm_axes.core.settings import validate_settings
 from omm_axes.openmm.forces import OpenMMForces
 from omm_axes.openmm.system import SystemBodies, bodies_from_system
 from omm_axes.units import BOLTZMANN, to_md
@@ -70,26 +76,46 @@ _HAS_NORDSIECK = "axes_has_nordsieck"
 _MAX_DEVIATION = "axes_max_deviation"
 _MAX_DEVIATION_BEFORE = "axes_max_deviation_before"
 _FORCE_EVALUATIONS = "axes_force_evaluations"
+# The settings a checkpoint must match to continue: names as 1 + their index in the registry
+# (0: none, for the variant of a Runge-Kutta method), and the step (ps).
+_METHOD = "axes_method"
+_VARIANT = "axes_variant"
+_FORM = "axes_form"
+_TIMESTEP = "axes_timestep"
 _STORE = "axes_store{}"
 _BODY_COORDINATES = "axes_body_coordinates"  # x_ik of every site
 _LAMBDAS = "axes_lambdas"  # lambda_k of each body, on its first site
 _EXACT_ROUND_TRIP = {"Reference", "CPU"}  # platforms that return positions exactly as set
 
 
+def _code(name: str | None, registry: Mapping[str, Any]) -> float:
+    """A registry name as a number for a global variable: 1 + its index, 0 for None."""
+    return 0.0 if name is None else float(list(registry).index(name) + 1)
+
+
+def _name(code: float, registry: Mapping[str, Any]) -> str | None:
+    """Inverse of :func:`_code`; a code outside the registry reads as its number, which matches nothing."""
+    names = list(registry)
+    index = int(code) - 1
+    if index < 0:
+        return None
+    return names[index] if index < len(names) else f"#{int(code)}"
+
+
 class _PermutedForces:
     """A Context's forces for sites ordered body by body (particles of a body may be scattered)."""
 
-    def __init__(self, backend: OpenMMForces, order: np.ndarray):
+    def __init__(self, backend: OpenMMForces, order: NDArray[np.intp]):
         self.backend = backend
         self.order = order
         self._positions = np.empty((order.size, 3))
 
-    def compute(self, positions: np.ndarray) -> tuple[float, np.ndarray]:
+    def compute(self, positions: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
         self._positions[self.order] = positions
         energy, forces = self.backend.compute(self._positions)
         return energy, forces[self.order]
 
-    def compute_forces(self, positions: np.ndarray) -> np.ndarray:
+    def compute_forces(self, positions: NDArray[np.float64]) -> NDArray[np.float64]:
         self._positions[self.order] = positions
         return self.backend.compute_forces(self._positions)[self.order]
 
@@ -141,32 +167,22 @@ class AxisIntegrator(openmm.CustomIntegrator):
         h = to_md(timestep, "time", "timestep")
         if h <= 0:
             raise ValueError(f"timestep must be positive, got {h} ps")
-        if method not in METHODS:
-            raise ValueError(f"unknown method {method!r}; choose one of: {', '.join(METHODS)}")
-        if form not in FORMS:
-            raise ValueError(f"unknown form {form!r}; choose one of: {', '.join(FORMS)}")
-        if correction not in CORRECTIONS:
-            raise ValueError(f"unknown correction {correction!r}; choose one of: 'paper', 'exact', None")
         if int(start_substeps) < 1 or int(start_intervals) < 1:
             raise ValueError("start_substeps and start_intervals must be at least 1")
-        options = scheme_options(method, form, method_options)
-        self._settings = dict(
-            method=method,
-            timestep=h,
-            start_timestep=h / int(start_substeps),
-            start_steps=int(start_substeps) * int(start_intervals),
-            form=form,
-            correction=correction,
-            method_options=options,
+        # Everything is checked before anything is built.
+        self._settings = validate_settings(
+            method,
+            form,
+            correction,
+            h,
+            h / int(start_substeps),
+            int(start_substeps) * int(start_intervals),
+            method_options,
         )
-        # Validate everything before anything is built (the scheme raises on bad options).
-        probe = METHODS[method](
-            h, start_timestep=h / int(start_substeps), start_steps=self._settings["start_steps"], **options
-        )
-        history_rows = probe.history_rows if isinstance(probe, PredictorCorrector) else 0
+        layout = self._settings.history_layout
         # Per particle, the compact state holds at most 6 numbers (two Vec3 variables), a history
         # row 6 too, or 3 for a history of positions only (Gear's).
-        self._row_slots = 1 if isinstance(probe, PredictorCorrector) and probe.history_layout == "positions" else 2
+        self._row_slots = layout.values_per_site // 3
         super().__init__(h)
         self.setConstraintTolerance(float(constraint_tolerance))
         for name in (
@@ -178,9 +194,13 @@ class AxisIntegrator(openmm.CustomIntegrator):
             _MAX_DEVIATION,
             _MAX_DEVIATION_BEFORE,
             _FORCE_EVALUATIONS,
+            _METHOD,
+            _VARIANT,
+            _FORM,
+            _TIMESTEP,
         ):
             self.addGlobalVariable(name, 0.0)
-        self._n_store = 2 + self._row_slots * history_rows
+        self._n_store = 2 + self._row_slots * layout.rows
         for k in range(self._n_store):
             self.addPerDofVariable(_STORE.format(k), 0.0)
         # The bodies' shapes, so that a restored run uses them bit for bit.
@@ -190,18 +210,26 @@ class AxisIntegrator(openmm.CustomIntegrator):
         self.addComputeGlobal(_NATIVE, f"{_NATIVE} + 1")
         self.addComputePerDof("v", "1e200")
         self._groups = None if bodies is None else [list(map(int, group)) for group in bodies]
-        self._context_ref: weakref.ReferenceType | None = None
+        self._context_ref: weakref.ReferenceType[openmm.Context] | None = None
         self._dynamics: AxisDynamics | None = None
-        self._system_bodies = None
+        self._system_bodies: SystemBodies | None = None
         self._serial: float | None = None
-        self._written: tuple[np.ndarray, np.ndarray] | None = None
+        self._written: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        self._exact_round_trip = False
+        self._shapes_stored = False
 
     # -- copying is refused: the Python state cannot travel -------------------------------------
 
-    def __copy__(self):
+    def __copy__(self, *args: Any) -> NoReturn:
         raise TypeError("AxisIntegrator cannot be copied or serialized: its dynamics run in Python; make a new one")
 
-    __deepcopy__ = __getstate__ = __reduce__ = __reduce_ex__ = lambda self, *args: self.__copy__()  # noqa: E731
+    __deepcopy__ = __getstate__ = __reduce__ = __reduce_ex__ = __copy__
+
+    def _engine(self) -> tuple[AxisDynamics, SystemBodies]:
+        """The dynamics and the bodies found in the System, once built."""
+        if self._dynamics is None or self._system_bodies is None:
+            raise RuntimeError("the integrator has not taken up its Context yet: call prepare() or step()")
+        return self._dynamics, self._system_bodies
 
     # -- binding -----------------------------------------------------------------------------------
 
@@ -229,38 +257,44 @@ class AxisIntegrator(openmm.CustomIntegrator):
             )
         return context
 
-    def _build(self, context: openmm.Context, positions: np.ndarray, shapes_from_checkpoint: bool = False) -> None:
+    def _build(
+        self, context: openmm.Context, positions: NDArray[np.float64], shapes_from_checkpoint: bool = False
+    ) -> None:
         system = context.getSystem()
-        self._system_bodies = bodies_from_system(system, positions, self._groups)
+        found = bodies_from_system(system, positions, self._groups)
         if shapes_from_checkpoint:
-            self._system_bodies = self._stored_shapes(self._system_bodies)
+            found = self._stored_shapes(found)
+        self._system_bodies = found
         backend = OpenMMForces(None, context=context)
-        forces = backend if self._system_bodies.identity_order else _PermutedForces(backend, self._system_bodies.order)
-        settings = dict(self._settings)
+        forces = backend if found.identity_order else _PermutedForces(backend, found.order)
+        settings = self._settings
         self._dynamics = AxisDynamics(
-            self._system_bodies.bodies,
+            found.bodies,
             forces,
-            method=settings.pop("method"),
-            timestep=settings.pop("timestep"),
-            start_timestep=settings.pop("start_timestep"),
-            start_steps=settings.pop("start_steps"),
-            **settings,
+            method=settings.method,
+            timestep=settings.timestep,
+            start_timestep=settings.start_timestep,
+            start_steps=settings.start_steps,
+            form=settings.form,
+            correction=settings.correction,
+            method_options=dict(settings.method_options),
         )
         self._exact_round_trip = context.getPlatform().getName() in _EXACT_ROUND_TRIP
         self._shapes_stored = False
 
     def _store_shapes(self) -> None:
-        bodies, order = self._system_bodies.bodies, self._system_bodies.order
+        dynamics, found = self._engine()
+        bodies, order = found.bodies, found.order
         coordinates = np.zeros((order.size, 3))
         lambdas = np.zeros((order.size, 3))
         coordinates[order] = np.concatenate([body.body_coordinates for body in bodies])
-        first_sites = order[self._dynamics.bodies.site_start]
+        first_sites = order[dynamics.bodies.site_start]
         lambdas[first_sites] = np.array([body.lambdas for body in bodies])
         self.setPerDofVariableByName(_BODY_COORDINATES, coordinates)
         self.setPerDofVariableByName(_LAMBDAS, lambdas)
         self._shapes_stored = True
 
-    def _stored_shapes(self, found):
+    def _stored_shapes(self, found: SystemBodies) -> SystemBodies:
         """The bodies of ``found`` with the shapes a checkpoint carries (same clusters, same order)."""
         coordinates = np.asarray(self.getPerDofVariableByName(_BODY_COORDINATES))[found.order]
         lambdas = np.asarray(self.getPerDofVariableByName(_LAMBDAS))[found.order]
@@ -273,7 +307,7 @@ class AxisIntegrator(openmm.CustomIntegrator):
 
     # -- state exchange with the Context ---------------------------------------------------------
 
-    def _read(self, context: openmm.Context) -> tuple[np.ndarray, np.ndarray, openmm.State]:
+    def _read(self, context: openmm.Context) -> tuple[NDArray[np.float64], NDArray[np.float64], openmm.State]:
         state = context.getState(getPositions=True, getVelocities=True)
         return state.getPositions(asNumpy=True)._value, state.getVelocities(asNumpy=True)._value, state
 
@@ -309,8 +343,8 @@ class AxisIntegrator(openmm.CustomIntegrator):
             context.applyConstraints(tolerance)
             context.applyVelocityConstraints(tolerance)
         positions, velocities, state = self._read(context)
-        order = self._system_bodies.order
-        dynamics = self._dynamics
+        dynamics, found = self._engine()
+        order = found.order
         dynamics.set_site_state(positions[order], velocities[order])
         dynamics.time = state.getTime().value_in_unit(unit.picosecond)
         dynamics.step_count = context.getStepCount()
@@ -318,59 +352,70 @@ class AxisIntegrator(openmm.CustomIntegrator):
         self._write(context, dynamics.time, dynamics.step_count)
 
     def _store(self, context: openmm.Context) -> None:
-        """Write the state and the history into the CustomIntegrator's variables (they go into checkpoints)."""
+        """Write the dynamics' checkpoint into the CustomIntegrator's variables (they go into OpenMM's checkpoints)."""
         if not self._shapes_stored:
             self._store_shapes()
-        checkpoint = self._dynamics.checkpoint()
-        history = checkpoint["nordsieck"] if checkpoint["nordsieck"] is not None else checkpoint["start_derivatives"]
-        n_particles = self._system_bodies.n_particles
+        dynamics, found = self._engine()
+        checkpoint = dynamics.checkpoint()
+        rows = checkpoint.history.rows
+        n_particles = found.n_particles
         slot = 0
-        for vector, slots in [(checkpoint["state"], 2)] + [(row, self._row_slots) for row in history]:
+        for vector, slots in [(checkpoint.state, 2)] + [(row, self._row_slots) for row in rows]:
             padded = np.zeros(3 * slots * n_particles)
             padded[: vector.size] = vector
             for part in padded.reshape(slots, n_particles, 3):
                 self.setPerDofVariableByName(_STORE.format(slot), part)
                 slot += 1
-        self.setGlobalVariableByName(_STEPS_TAKEN, checkpoint["steps_taken"])
-        self.setGlobalVariableByName(_N_HISTORY, len(history))
-        self.setGlobalVariableByName(_HAS_NORDSIECK, 1.0 if checkpoint["nordsieck"] is not None else 0.0)
-        self.setGlobalVariableByName(_MAX_DEVIATION, checkpoint["max_deviation"])
-        self.setGlobalVariableByName(_MAX_DEVIATION_BEFORE, checkpoint["max_deviation_before"])
-        self.setGlobalVariableByName(_FORCE_EVALUATIONS, checkpoint["force_evaluations"])
+        self.setGlobalVariableByName(_STEPS_TAKEN, checkpoint.history.steps_taken)
+        self.setGlobalVariableByName(_N_HISTORY, len(rows))
+        self.setGlobalVariableByName(_HAS_NORDSIECK, 1.0 if checkpoint.history.nordsieck is not None else 0.0)
+        self.setGlobalVariableByName(_MAX_DEVIATION, checkpoint.max_deviation)
+        self.setGlobalVariableByName(_MAX_DEVIATION_BEFORE, checkpoint.max_deviation_before)
+        self.setGlobalVariableByName(_FORCE_EVALUATIONS, checkpoint.force_evaluations)
+        self.setGlobalVariableByName(_METHOD, _code(checkpoint.method, METHODS))
+        self.setGlobalVariableByName(_VARIANT, _code(checkpoint.variant, PREDICTOR_CORRECTORS))
+        self.setGlobalVariableByName(_FORM, _code(checkpoint.form, FORMS))
+        self.setGlobalVariableByName(_TIMESTEP, checkpoint.timestep)
 
     def _restore(self, context: openmm.Context) -> None:
-        """Continue from the state a checkpoint put into the integrator's variables."""
-        form = self._dynamics.form
+        """Continue from the checkpoint that OpenMM put into the integrator's variables."""
+        dynamics, _ = self._engine()
+        form = dynamics.form
 
-        def vector(first: int, slots: int, size: int) -> np.ndarray:
+        def vector(first: int, slots: int, size: int) -> NDArray[np.float64]:
             parts = [np.asarray(self.getPerDofVariableByName(_STORE.format(first + j))).ravel() for j in range(slots)]
             return np.concatenate(parts)[:size]
 
-        rows = int(self.getGlobalVariableByName(_N_HISTORY))
-        row_size = form.compact_size(self._dynamics.history_layout)
-        history = [vector(2 + k * self._row_slots, self._row_slots, row_size) for k in range(rows)]
-        has_nordsieck = self.getGlobalVariableByName(_HAS_NORDSIECK) > 0
+        n_rows = int(self.getGlobalVariableByName(_N_HISTORY))
+        row_size = form.compact_size(dynamics.history_layout.vectors)
+        rows = [vector(2 + k * self._row_slots, self._row_slots, row_size) for k in range(n_rows)]
         state = context.getState()
-        self._dynamics.restore(
-            {
-                "time": state.getTime().value_in_unit(unit.picosecond),
-                "step_count": context.getStepCount(),
-                "state": vector(0, 2, form.compact_size()),
-                "steps_taken": int(self.getGlobalVariableByName(_STEPS_TAKEN)),
-                "start_derivatives": [] if has_nordsieck else history,
-                "nordsieck": np.array(history) if has_nordsieck else None,
-                "max_deviation": self.getGlobalVariableByName(_MAX_DEVIATION),
-                "max_deviation_before": self.getGlobalVariableByName(_MAX_DEVIATION_BEFORE),
-                "force_evaluations": int(self.getGlobalVariableByName(_FORCE_EVALUATIONS)),
-            }
+        dynamics.restore(
+            DynamicsCheckpoint(
+                time=state.getTime().value_in_unit(unit.picosecond),
+                step_count=context.getStepCount(),
+                state=vector(0, 2, form.compact_size()),
+                history=SchemeHistory.from_rows(
+                    int(self.getGlobalVariableByName(_STEPS_TAKEN)),
+                    rows,
+                    nordsieck=self.getGlobalVariableByName(_HAS_NORDSIECK) > 0,
+                ),
+                max_deviation=self.getGlobalVariableByName(_MAX_DEVIATION),
+                max_deviation_before=self.getGlobalVariableByName(_MAX_DEVIATION_BEFORE),
+                force_evaluations=int(self.getGlobalVariableByName(_FORCE_EVALUATIONS)),
+                method=str(_name(self.getGlobalVariableByName(_METHOD), METHODS)),
+                variant=_name(self.getGlobalVariableByName(_VARIANT), PREDICTOR_CORRECTORS),
+                form=str(_name(self.getGlobalVariableByName(_FORM), FORMS)),
+                timestep=self.getGlobalVariableByName(_TIMESTEP),
+            )
         )
         self._serial = self.getGlobalVariableByName(_SERIAL)
         positions, velocities, _ = self._read(context)
         self._written = (positions, velocities)
 
     def _write(self, context: openmm.Context, time: float, step_count: int) -> None:
-        dynamics = self._dynamics
-        order = self._system_bodies.order
+        dynamics, found = self._engine()
+        order = found.order
         positions = np.empty((order.size, 3))
         velocities = np.empty((order.size, 3))
         positions[order] = dynamics.site_positions()
@@ -397,7 +442,7 @@ class AxisIntegrator(openmm.CustomIntegrator):
             raise ValueError(f"steps must be non-negative, got {steps}")
         context = self._context()
         time = self._synchronize(context)
-        dynamics = self._dynamics
+        dynamics, _ = self._engine()
         h = self.getStepSize().value_in_unit(unit.picosecond)
         step_count = context.getStepCount()
         try:
@@ -415,7 +460,7 @@ class AxisIntegrator(openmm.CustomIntegrator):
         dynamics.time, dynamics.step_count = time, step_count
         self._write(context, time, step_count)
 
-    def computeSystemTemperature(self) -> unit.Quantity:  # noqa: N802 (OpenMM's protocol)
+    def computeSystemTemperature(self) -> unit.Quantity:  # OpenMM's name (its reporters call it)
         """Instantaneous temperature with the rigid bodies' degrees of freedom (used by StateDataReporter)."""
         kinetic = self.kinetic_energies()["kinetic"]
         return 2.0 * kinetic / (self.degrees_of_freedom * BOLTZMANN) * unit.kelvin
@@ -427,7 +472,7 @@ class AxisIntegrator(openmm.CustomIntegrator):
         """The underlying engine (after the first ``step`` or :meth:`prepare`)."""
         if self._dynamics is None:
             self.prepare()
-        return self._dynamics
+        return self._engine()[0]
 
     def prepare(self) -> None:
         """Find the bodies and take the Context's state now rather than at the first ``step``."""
@@ -436,17 +481,19 @@ class AxisIntegrator(openmm.CustomIntegrator):
     @property
     def degrees_of_freedom(self) -> int:
         """6 per non-linear body, 5 per linear body, 3 per free particle, minus 3 with a CMMotionRemover."""
-        return self.dynamics.bodies.degrees_of_freedom - self._system_bodies.removed_degrees_of_freedom
+        dynamics = self.dynamics
+        return dynamics.bodies.degrees_of_freedom - self._engine()[1].removed_degrees_of_freedom
 
     def kinetic_energies(self) -> dict[str, float]:
         """Translational, rotational and total kinetic energy of the bodies (kJ/mol)."""
         self._synchronize(self._context())
-        return self._dynamics.kinetic_energies()
+        return self._engine()[0].kinetic_energies()
 
     def diagnostics(self) -> dict[str, Any]:
         """Constraint deviation (stored and before the correction), kinetic energy split, counters."""
         self._synchronize(self._context())
-        result = dict(self._dynamics.diagnostics())
-        result.update(self._dynamics.kinetic_energies())
+        dynamics, _ = self._engine()
+        result: dict[str, Any] = dict(dynamics.diagnostics())
+        result.update(dynamics.kinetic_energies())
         result["temperature"] = self.computeSystemTemperature().value_in_unit(unit.kelvin)
         return result

@@ -199,7 +199,7 @@ def test_checkpoint_continues_bit_identically(form, split):
     assert np.array_equal(resumed.site_positions(), straight.site_positions())
     assert np.array_equal(resumed.site_velocities(), straight.site_velocities())
     assert resumed.time == straight.time and resumed.step_count == straight.step_count
-    assert max(v.size for v in [saved["state"]]) <= 6 * len(positions)
+    assert saved.state.size <= 6 * len(positions)
 
 
 def test_paper_scheme_variant_follows_the_form():

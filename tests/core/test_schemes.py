@@ -162,7 +162,7 @@ def test_adams_has_order_seven():
 
 def _amplitude_after(scheme, h, steps):
     rhs, exact = _damped(0.0)
-    if isinstance(scheme, GearPredictorCorrector):
+    if scheme.variant == "gear":
         scheme.start_from_history(exact(0.0), _exact_history(6, h, lambda t: rhs(exact(t))[1:]), h)
     else:
         scheme.start_from_history(exact(0.0), _exact_history(7, h, lambda t: rhs(exact(t))), h)
@@ -236,12 +236,12 @@ def test_state_round_trip_continues_bit_identically(variant, saved_at):
     for _ in range(saved_at):
         y = scheme.advance(_oscillator, y)
         scheme.accept(y)
-    saved, y_saved = scheme.get_state(), y.copy()
+    saved, y_saved = scheme.get_history(), y.copy()
     for _ in range(8):
         y = scheme.advance(_oscillator, y)
         scheme.accept(y)
     other = make_method("paper", 0.01, start_timestep=0.0025, variant=variant)
-    other.set_state(saved)
+    other.set_history(saved)
     y2 = y_saved
     for _ in range(8):
         y2 = other.advance(_oscillator, y2)

@@ -43,35 +43,31 @@ the history is z = (q, h q', h^2 q''/2!, ..., h^7 q^(7)/7!), eight values, the f
 evaluated at the predicted (q, v = z~_1 / h), the residual is h^2 a / 2 - z~_2, and l holds
 Gear's coefficients (:data:`GEAR_SECOND_ORDER`). It is the classic "Gear predictor-corrector"
 of molecular dynamics, of order 7 (8 on the undamped oscillator). Its single pass is stable
-up to h omega = 0.46 for y'' = -omega^2 y; velocity-dependent accelerations lower the bound
-(measured: 0.19 for a damping ratio of 0.1, 0.12 for a point kept on a circle by
-a = -|v|^2 q / |q|^2, the kind of term the multipliers add), while propane at 300 K and 2.1 fs
-has h |u-dot| of about 0.02-0.03 (largest over 2 ps of 16 molecules: 0.024). On 16 propane
-molecules at 2.1 fs it conserves the energy better than the Adams P(EC)^2 with half the force
-evaluations.
+on y'' = -omega^2 y up to h omega of about 0.45 (where the spectral radius of its linear
+step map exceeds 1); velocity-dependent accelerations, such as the multipliers' terms in
+u-dot, lower the bound.
 
 Adams (first-order). z = (y, h y', ..., h^7 y^(7)/7!) represents the polynomial p of degree
 q with p(t_n) = y_n and p'(t_{n-j}) = f_{n-j}, j = 0..q-1; the residual is h f - z~_1 and l
 holds the coefficients of Lambda(x) / Lambda'(0), Lambda(x) = int_{-1}^{x} prod_{j=1}^{q-1}
 (s + j) ds: the corrected z is the implicit Adams (Adams-Moulton) step of order q, with the
 explicit Adams step as predictor. It serves the Hamiltonian form, whose state (R, P, u, p) is
-not a (q, v) pair. Its single pass is unstable above h omega = 0.029 on an oscillator, which
-propane at 300 K and 2.1 fs comes close to (and it was measured to diverge there), so it
-defaults to P(EC)^2, two evaluations per step.
+not a (q, v) pair. Its single pass is stable on an oscillator only up to h omega of about
+0.028, a sixteenth of Gear's bound, so it defaults to P(EC)^2, two evaluations per step.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from fractions import Fraction
 from math import factorial
-from typing import Any
 
 import numpy as np
 from numpy.polynomial import polynomial as poly
 from numpy.typing import NDArray
 
+from omm_axes.core.checkpoint import HistoryLayout, HistoryVectors, SchemeHistory
+from omm_axes.core.schemes.protocol import Derivative
 from omm_axes.core.schemes.runge_kutta import RK5, ButcherTableau, runge_kutta_step
 
 __all__ = [
@@ -84,8 +80,6 @@ __all__ = [
     "predict_in_place",
     "stormer_nordsieck_vector",
 ]
-
-Derivative = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 
 
 def adams_nordsieck_vector(order: int) -> NDArray[np.float64]:
@@ -139,8 +133,12 @@ def predict_in_place(nordsieck: NDArray) -> None:
     """z <- P z, the Taylor shift of a Nordsieck history by one step, by repeated row additions.
 
     The same as multiplying by the Pascal matrix (P_ij = C(j, i)), without the temporaries of
-    a matrix product or its BLAS threads, which compete with the force backend's threads
-    (measured at 2000 propane molecules on 2 cores: a sixth of the time of a step).
+    a matrix product or its BLAS threads, which would compete with the force backend's threads.
+
+    Parameters
+    ----------
+    nordsieck : ndarray, shape=(q + 1, n)
+        The history, shifted in place.
     """
     last = nordsieck.shape[0] - 1
     for k in range(last):
@@ -162,6 +160,7 @@ class SecondOrderLayout:
 
     @classmethod
     def halves(cls, size: int) -> SecondOrderLayout:
+        """y = (q, v) by halves, for a state of even ``size``."""
         if size % 2:
             raise ValueError(f"a second-order scheme needs y = (q, v) of even size, got {size}")
         return cls(((0, size // 2),), ((size // 2, size),))
@@ -180,11 +179,13 @@ class SecondOrderLayout:
             )
 
     def gather(self, y: NDArray, blocks: tuple[tuple[int, int], ...]) -> NDArray:
+        """The ``blocks`` of ``y`` (``positions`` or ``velocities``) as one new vector."""
         if len(blocks) == 1:
             return y[blocks[0][0] : blocks[0][1]].copy()
         return np.concatenate([y[start:stop] for start, stop in blocks])
 
     def assemble(self, q: NDArray, v: NDArray, size: int) -> NDArray:
+        """The state of length ``size`` holding positions ``q`` and velocities ``v``; inverse of :meth:`gather`."""
         y = np.empty(size)
         for blocks, part in ((self.positions, q), (self.velocities, v)):
             offset = 0
@@ -198,15 +199,15 @@ class PredictorCorrector:
     """Common part of the predictor-correctors: the Runge-Kutta start, the history, the state.
 
     Subclasses define ``start_from_history`` (history from the start values), ``_history_needed``
-    (how many start derivatives it takes) and ``_step``. The history
-    lives in ``history_layout`` coordinates: ``"state"`` (vectors like y) or ``"positions"``
-    (vectors like q of a second-order layout). Parameters as for :class:`GearPredictorCorrector`;
+    (how many start derivatives it takes), ``_corrector_vector``, ``_step`` and ``accept``. The
+    history holds vectors like ``history_vectors``: ``"state"`` (like y) or ``"positions"``
+    (like q of a second-order layout). Parameters as for :class:`GearPredictorCorrector`;
     ``corrector_iterations`` defaults to the variant's ``default_corrector_iterations``.
     """
 
     name = "paper"
-    variant = ""
-    history_layout = "state"
+    variant: str = ""
+    history_vectors: HistoryVectors = "state"
     default_corrector_iterations = 1
     _least_start_steps = 0  # the least start_steps is order + this
 
@@ -220,22 +221,12 @@ class PredictorCorrector:
         start_tableau: ButcherTableau = RK5,
         layout: SecondOrderLayout | None = None,
     ):
-        if corrector_iterations is None:
-            corrector_iterations = self.default_corrector_iterations
-        if order not in self._orders():
-            raise ValueError(f"{self.variant} predictor-corrector order must be one of {self._orders()}, got {order}")
-        least = order + self._least_start_steps
-        if start_steps < least:
-            raise ValueError(
-                f"start_steps must be at least {least} to fill the order-{order} history, got {start_steps}"
-            )
-        if corrector_iterations < 1:
-            raise ValueError(f"corrector_iterations must be at least 1, got {corrector_iterations}")
+        start_steps, order, corrector_iterations = self._checked(start_steps, order, corrector_iterations)
         self.timestep = float(timestep)
         self.start_timestep = float(start_timestep)
-        self.start_steps = int(start_steps)
-        self.order = int(order)
-        self.corrector_iterations = int(corrector_iterations)
+        self.start_steps = start_steps
+        self.order = order
+        self.corrector_iterations = corrector_iterations
         self.start_tableau = start_tableau
         self.layout = layout  # used by second-order variants
         self._layout_checked = False
@@ -249,13 +240,42 @@ class PredictorCorrector:
     def _orders() -> tuple[int, ...]:
         return tuple(range(2, 13))
 
+    @classmethod
+    def _checked(cls, start_steps: int, order: int, corrector_iterations: int | None) -> tuple[int, int, int]:
+        """The settings as ints, corrector_iterations defaulted; raises on values the scheme cannot use."""
+        if corrector_iterations is None:
+            corrector_iterations = cls.default_corrector_iterations
+        if order not in cls._orders():
+            raise ValueError(f"{cls.variant} predictor-corrector order must be one of {cls._orders()}, got {order}")
+        least = order + cls._least_start_steps
+        if start_steps < least:
+            raise ValueError(
+                f"start_steps must be at least {least} to fill the order-{order} history, got {start_steps}"
+            )
+        if corrector_iterations < 1:
+            raise ValueError(f"corrector_iterations must be at least 1, got {corrector_iterations}")
+        return int(start_steps), int(order), int(corrector_iterations)
+
+    @classmethod
+    def layout_for(
+        cls, start_steps: int = 7, order: int = 7, corrector_iterations: int | None = None
+    ) -> HistoryLayout:
+        """The history layout of a scheme with these settings, without building it (checks them as it would).
+
+        The start keeps one derivative per start step, the multistep phase the order + 1
+        Nordsieck rows: at most max(order + 1, start_steps) vectors.
+        """
+        start_steps, order, _ = cls._checked(start_steps, order, corrector_iterations)
+        return HistoryLayout(max(order + 1, start_steps), cls.history_vectors)
+
     @property
-    def history_rows(self) -> int:
-        """Most history vectors held at any time (start derivatives, then the Nordsieck rows)."""
-        return max(self.order + 1, self.start_steps)
+    def history_layout(self) -> HistoryLayout:
+        """Most history vectors held at any time (start derivatives, then the Nordsieck rows), and their kind."""
+        return HistoryLayout(max(self.order + 1, self.start_steps), self.history_vectors)
 
     @property
     def next_timestep(self) -> float:
+        """Size of the step the next ``advance`` will take (ps): h0 during the start, then h."""
         return self.timestep if self._steps_taken >= self.start_steps else self.start_timestep
 
     def _keep(self, first_stage: NDArray) -> NDArray:
@@ -263,6 +283,7 @@ class PredictorCorrector:
         return first_stage
 
     def advance(self, derivative: Derivative, y: NDArray) -> NDArray:
+        """Return the (uncorrected) state one step ahead of ``y``; :meth:`accept` must follow."""
         if self._steps_taken < self.start_steps:
             y_new, first_stage = runge_kutta_step(self.start_tableau, derivative, y, self.start_timestep)
             self._start_derivatives.append(self._keep(first_stage))
@@ -284,27 +305,37 @@ class PredictorCorrector:
     def _step(self, derivative: Derivative, y: NDArray) -> NDArray:
         raise NotImplementedError
 
+    def accept(self, y: NDArray) -> None:
+        """Take the corrected state ``y`` of the step just advanced into the history."""
+        raise NotImplementedError
+
+    def _history(self) -> NDArray:
+        if self._nordsieck is None:
+            raise RuntimeError("the multistep phase has not begun: call start_from_history or advance from the start")
+        return self._nordsieck
+
     def _began(self, nordsieck: NDArray) -> None:
         self._nordsieck = nordsieck
         self._steps_taken = max(self._steps_taken, self.start_steps)
         self._start_derivatives = []
 
-    def get_state(self, copy: bool = True) -> dict[str, Any]:
+    def get_history(self, copy: bool = True) -> SchemeHistory:
         """History needed to continue bit-identically (arrays copied unless ``copy`` is False)."""
 
         def take(array: NDArray) -> NDArray:
             return array.copy() if copy else array
 
-        return {
-            "steps_taken": self._steps_taken,
-            "start_derivatives": [take(d) for d in self._start_derivatives],
-            "nordsieck": None if self._nordsieck is None else take(self._nordsieck),
-        }
+        return SchemeHistory(
+            self._steps_taken,
+            tuple(take(d) for d in self._start_derivatives),
+            None if self._nordsieck is None else take(self._nordsieck),
+        )
 
-    def set_state(self, state: dict[str, Any]) -> None:
-        self._steps_taken = int(state["steps_taken"])
-        self._start_derivatives = [np.array(d, dtype=float) for d in state["start_derivatives"]]
-        nordsieck = state["nordsieck"]
+    def set_history(self, history: SchemeHistory) -> None:
+        """Continue from :meth:`get_history` output of a scheme with the same settings (arrays copied)."""
+        self._steps_taken = int(history.steps_taken)
+        self._start_derivatives = [np.array(d, dtype=float) for d in history.start_derivatives]
+        nordsieck = history.nordsieck
         self._nordsieck = None if nordsieck is None else np.array(nordsieck, dtype=float)
         self._pending = None
 
@@ -332,7 +363,7 @@ class GearPredictorCorrector(PredictorCorrector):
     """
 
     variant = "gear"
-    history_layout = "positions"
+    history_vectors = "positions"
     _least_start_steps = -2
 
     def _corrector_vector(self) -> NDArray[np.float64]:
@@ -351,7 +382,8 @@ class GearPredictorCorrector(PredictorCorrector):
         return self.layout
 
     def _keep(self, first_stage: NDArray) -> NDArray:
-        return self._layout(first_stage.size).gather(first_stage, self.layout.velocities)  # the accelerations
+        layout = self._layout(first_stage.size)
+        return layout.gather(first_stage, layout.velocities)  # the accelerations
 
     def _history_needed(self) -> int:
         return self.order - 1
@@ -386,7 +418,7 @@ class GearPredictorCorrector(PredictorCorrector):
         if self._pending is not None:
             raise RuntimeError("advance() again before accept(): the history is updated in place; make a new scheme")
         layout, h = self._layout(y.size), self.timestep
-        z = self._nordsieck  # updated in place: predicted, then corrected
+        z = self._history()  # updated in place: predicted, then corrected
         predict_in_place(z)
         predicted = z.copy() if self.corrector_iterations > 1 else z
         for iteration in range(self.corrector_iterations):
@@ -402,8 +434,9 @@ class GearPredictorCorrector(PredictorCorrector):
         return layout.assemble(z[0], z[1] / h, y.size)
 
     def accept(self, y: NDArray) -> None:
+        """Take the corrected state ``y`` of the step just advanced into the history."""
         if self._pending is not None:
-            layout = self.layout
+            layout = self._layout(y.size)
             self._pending[0] = layout.gather(y, layout.positions)
             self._pending[1] = self.timestep * layout.gather(y, layout.velocities)
             self._nordsieck, self._pending = self._pending, None
@@ -416,7 +449,7 @@ class AdamsPredictorCorrector(PredictorCorrector):
     The first-order alternative to :class:`GearPredictorCorrector`, for states that are not
     (q, v) pairs (the Hamiltonian form). Parameters as there, except that ``start_steps`` must
     be at least ``order - 1`` and the default is P(EC)^2: a single pass (PEC) of the order-7
-    method is stable only for h omega below 0.029 on an oscillator.
+    method is stable on an oscillator only for h omega below about 0.028.
     """
 
     variant = "adams"
@@ -449,7 +482,7 @@ class AdamsPredictorCorrector(PredictorCorrector):
         self._began(nordsieck)
 
     def _step(self, derivative: Derivative, y: NDArray) -> NDArray:
-        predicted = self._nordsieck.copy()
+        predicted = self._history().copy()
         predict_in_place(predicted)
         corrected = predicted
         for _ in range(self.corrector_iterations):
@@ -459,6 +492,7 @@ class AdamsPredictorCorrector(PredictorCorrector):
         return corrected[0].copy()
 
     def accept(self, y: NDArray) -> None:
+        """Take the corrected state ``y`` of the step just advanced into the history."""
         if self._pending is not None:
             self._pending[0] = y
             self._nordsieck, self._pending = self._pending, None

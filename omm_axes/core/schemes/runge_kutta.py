@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["RK4", "RK5", "ButcherTableau", "RungeKutta", "runge_kutta_step"]
+from omm_axes.core.checkpoint import HistoryLayout, SchemeHistory
+from omm_axes.core.schemes.protocol import Derivative
 
-Derivative = Callable[[NDArray[np.float64]], NDArray[np.float64]]
+__all__ = ["RK4", "RK5", "ButcherTableau", "RungeKutta", "runge_kutta_step"]
 
 
 @dataclass(frozen=True)
@@ -74,10 +73,22 @@ class RungeKutta:
         Step h (ps).
     """
 
+    variant: str | None = None
+
     def __init__(self, tableau: ButcherTableau, timestep: float):
         self.tableau = tableau
         self.name = tableau.name
         self.timestep = float(timestep)
+
+    @classmethod
+    def layout_for(cls) -> HistoryLayout:
+        """A one-step method keeps no history."""
+        return HistoryLayout(0, "state")
+
+    @property
+    def history_layout(self) -> HistoryLayout:
+        """No history: 0 rows."""
+        return self.layout_for()
 
     @property
     def next_timestep(self) -> float:
@@ -91,8 +102,14 @@ class RungeKutta:
     def accept(self, y: NDArray) -> None:
         """Take note of the corrected state (nothing to remember for a one-step method)."""
 
-    def get_state(self, copy: bool = True) -> dict[str, Any]:
-        return {}
+    def get_history(self, copy: bool = True) -> SchemeHistory:
+        """An empty history (a one-step method needs none to continue)."""
+        return SchemeHistory()
 
-    def set_state(self, state: dict[str, Any]) -> None:
-        pass
+    def set_history(self, history: SchemeHistory) -> None:
+        """Accept an empty history; one with start values or a Nordsieck vector belongs to another scheme."""
+        if history.start_derivatives or history.nordsieck is not None:
+            raise ValueError(
+                f"a {self.name} scheme keeps no history, got one of {len(history.rows)} rows: "
+                "restore it into a dynamics with the method it was made with"
+            )
