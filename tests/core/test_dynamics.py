@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import openmm.unit as unit
 import pytest
 
-from omm_axes import AxisDynamics, RigidBody
+from omm_axes import AxisDynamics, RigidBody, RigidBodySet
 from omm_axes.core.correction import velocity_constraint_deviation
+from omm_axes.core.forms import FORMS as FORMS_BY_NAME
+from omm_axes.core.forms import Form
+from omm_axes.forces import NoForces
 from omm_axes.models.propane import build_propane
 from tests.bodies import BODY_SITES, rigid_site_state
 
@@ -248,3 +253,44 @@ def test_a_checkpoint_of_another_variant_is_refused():
     gear = AxisDynamics(box.rigid_bodies(), box.lennard_jones(0.45))
     with pytest.raises(ValueError, match="made with the adams scheme, this dynamics uses gear"):
         gear.restore(adams.checkpoint())
+
+
+def test_form_is_abstract_and_each_form_defines_what_the_engine_calls():
+    body_set = RigidBodySet([RigidBody.from_sites(*BODY_SITES["spatial"][:2])])
+    with pytest.raises(TypeError, match="abstract"):
+        Form(body_set, NoForces())
+    for form in FORMS_BY_NAME.values():
+        assert not form.__abstractmethods__
+        form(body_set, NoForces())
+
+
+def test_the_state_carries_momenta_only_in_the_hamiltonian_form():
+    body = RigidBody.from_sites(*BODY_SITES["spatial"][:2])
+    rng = np.random.default_rng(8)
+    positions, velocities, *_ = rigid_site_state(body, rng, speed=0.4)
+    states = {}
+    for form in FORMS:
+        dynamics = AxisDynamics([body], None, method="rk4", timestep=0.001, form=form)
+        dynamics.set_site_state(positions, velocities)
+        states[form] = dynamics.state
+        assert ("hamiltonian" in dynamics.energies()) == (form == "hamiltonian")
+    assert states["lagrangian"].axes_momenta is None
+    # p_k = lambda_k u_k-dot (the gauge of momenta_from_velocities) for the start state
+    expected = body.lambdas[None, :, None] * states["hamiltonian"].axes_velocity
+    np.testing.assert_allclose(states["hamiltonian"].axes_momenta, expected, atol=1e-13)
+    # given momenta are taken as they are: a state made from them shows them again
+    other = AxisDynamics([body], None, method="rk4", timestep=0.001, form="hamiltonian")
+    other.set_state(states["hamiltonian"])
+    np.testing.assert_array_equal(other.state.axes_momenta, states["hamiltonian"].axes_momenta)
+
+
+def test_a_bad_rigid_state_is_named():
+    body = RigidBody.from_sites(*BODY_SITES["planar"][:2])
+    dynamics = AxisDynamics([body, body], method="rk4", timestep=0.001)
+    state = dynamics.state
+    centers = state.centers.copy()
+    centers[1, 2] = np.inf
+    with pytest.raises(ValueError, match=r"centers must be finite; body 1 is \[.*, inf\]"):
+        dynamics.set_state(dataclasses.replace(state, centers=centers))
+    with pytest.raises(ValueError, match=r"axes_velocity must have shape \(2, 3, 3\), got \(2, 3\)"):
+        dynamics.set_state(dataclasses.replace(state, axes_velocity=np.zeros((2, 3))))

@@ -7,11 +7,13 @@ from math import comb
 import numpy as np
 import pytest
 
+from omm_axes.core.checkpoint import SchemeHistory
 from omm_axes.core.schemes import (
     GEAR_SECOND_ORDER,
     METHODS,
     AdamsPredictorCorrector,
     GearPredictorCorrector,
+    Scheme,
     SecondOrderLayout,
     adams_nordsieck_vector,
     make_method,
@@ -175,8 +177,8 @@ def _amplitude_after(scheme, h, steps):
 
 @pytest.mark.filterwarnings("ignore:overflow", "ignore:invalid value")
 def test_single_pass_stability_gear_versus_adams():
-    """Why the paper scheme is Gear's: one evaluation per step is stable at h omega = 0.4 (bound 0.46);
-    the order-7 Adams PEC already diverges at h omega = 0.1 (bound 0.029)."""
+    """Why the paper scheme is Gear's: one evaluation per step is stable at h omega = 0.4 (bound about 0.45);
+    the order-7 Adams PEC already diverges at h omega = 0.1 (bound about 0.028)."""
     assert 0.9 < _amplitude_after(GearPredictorCorrector(0.4, 0.4), 0.4, 3000) < 1.0
     assert not _amplitude_after(GearPredictorCorrector(0.5, 0.5), 0.5, 3000) < 10  # NaN or large
     assert not _amplitude_after(AdamsPredictorCorrector(0.1, 0.1, corrector_iterations=1), 0.1, 3000) < 10
@@ -322,6 +324,58 @@ def _on_a_circle(h, steps=3000):
 
 @pytest.mark.filterwarnings("ignore:overflow", "ignore:invalid value")
 def test_velocity_dependent_stability_bound_of_gear():
-    """The bound the module docs give for the multipliers' kind of term: stable at h omega = 0.11, not at 0.13."""
+    """Velocity-dependent accelerations lower Gear's bound: for the multipliers' kind of term it is stable at
+    h omega = 0.11, not at 0.13, well below the oscillator's 0.45."""
     assert _on_a_circle(0.11) == pytest.approx(1.0, abs=1e-4)
     assert not _on_a_circle(0.13) < 10
+
+
+def _step_map_spectral_radius(scheme, h_omega):
+    """Spectral radius of one multistep step on the oscillator, as a linear map of the Nordsieck vector.
+
+    Gear's integrates q'' = -omega^2 q (history of q), Adams' the rotation y' = omega (y_2, -y_1)
+    (history of y); h = 1, omega = h_omega.
+    """
+    if scheme.variant == "gear":
+
+        def rhs(y):
+            return np.array([y[1], -(h_omega**2) * y[0]])
+
+        width = 1
+    else:
+
+        def rhs(y):
+            return np.array([h_omega * y[1], -h_omega * y[0]])
+
+        width = 2
+    size = (scheme.order + 1) * width
+    matrix = np.empty((size, size))
+    for k in range(size):
+        z = np.zeros(size)
+        z[k] = 1.0
+        nordsieck = z.reshape(scheme.order + 1, width)
+        scheme.set_history(SchemeHistory(scheme.start_steps, (), nordsieck))
+        y = np.r_[nordsieck[0], nordsieck[1]] if width == 1 else nordsieck[0].copy()
+        scheme.accept(scheme.advance(rhs, y))
+        matrix[:, k] = scheme.get_history().nordsieck.ravel()
+    return float(np.abs(np.linalg.eigvals(matrix)).max())
+
+
+@pytest.mark.parametrize("variant, stable, unstable", [("gear", 0.45, 0.46), ("adams", 0.028, 0.029)])
+def test_single_pass_stability_bounds_from_the_step_map(variant, stable, unstable):
+    """The bounds the module docs give: the linear step map's spectral radius passes 1 between these h omega."""
+    scheme = make_method("paper", 1.0, start_timestep=1.0, variant=variant, corrector_iterations=1)
+    assert _step_map_spectral_radius(scheme, stable) <= 1 + 1e-12
+    assert _step_map_spectral_radius(scheme, unstable) > 1 + 1e-4
+
+
+@pytest.mark.parametrize(
+    "name, options", [("rk4", {}), ("rk5", {}), ("paper", {"variant": "gear"}), ("paper", {"variant": "adams"})]
+)
+def test_every_scheme_has_what_the_protocol_names(name, options):
+    scheme = make_method(name, 0.01, start_timestep=0.0025, **options)
+    members = [m for m in vars(Scheme) if not m.startswith("_")]
+    assert {"advance", "accept", "get_history", "set_history", "history_layout", "next_timestep"} <= set(members)
+    for member in members:
+        assert hasattr(scheme, member), member
+    assert scheme.name == name and scheme.variant == options.get("variant")

@@ -264,3 +264,47 @@ def test_after_a_failed_step_the_context_shows_the_stored_state_and_the_run_goes
     axis.step(3)  # restarts the scheme from the stored state
     assert axis.context.getStepCount() == 10
     assert axis.integrator.dynamics.diagnostics()["max_constraint_deviation"] < 1e-14
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        ({"form": "newton"}, "unknown form 'newton'"),
+        ({"form": "hamiltonian", "method_options": {"variant": "gear"}}, "the hamiltonian form is first-order"),
+        ({"method_options": {"order": 9}}, "order must be one of"),
+    ],
+)
+def test_the_same_settings_check_as_the_dynamics(options, message):
+    body = omm_axes.RigidBody.from_sites([1.0, 2.0, 3.0], [[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0.05]])
+    with pytest.raises(ValueError, match=message):
+        omm_axes.AxisIntegrator(0.002, **options)
+    with pytest.raises(ValueError, match=message):
+        AxisDynamics([body], timestep=0.002, **options)
+
+
+@pytest.mark.parametrize("method, variant", [("paper", "gear"), ("paper", "adams"), ("rk4", None)])
+def test_storage_is_sized_from_the_settings(method, variant):
+    """2 state slots, plus per history row 1 slot (positions, 3 per particle) or 2 (states, 6)."""
+    options = {} if variant is None else {"method_options": {"variant": variant}}
+    integrator = omm_axes.AxisIntegrator(0.002, method=method, **options)
+    names = [integrator.getPerDofVariableName(k) for k in range(integrator.getNumPerDofVariables())]
+    stores = [name for name in names if name.startswith("axes_store")]
+    rows = {"gear": 8, "adams": 8, None: 0}[variant]  # max(order + 1, start_steps) = max(8, 4 * 2)
+    assert len(stores) == 2 + {"gear": 1, "adams": 2, None: 2}[variant] * rows
+
+
+def test_a_checkpoint_of_other_settings_is_refused(tmp_path):
+    system, positions = _hand_built_system()
+    path = tmp_path / "rk4.chk"
+    made = omm_axes.AxisIntegrator(1.0 * unit.femtoseconds, method="rk4")
+    context = openmm.Context(system, made, REFERENCE)
+    context.setPositions(positions)
+    made.step(3)
+    path.write_bytes(context.createCheckpoint())
+    other = omm_axes.AxisIntegrator(1.0 * unit.femtoseconds, method="rk5")  # the same variables
+    resumed = openmm.Context(system, other, REFERENCE)
+    resumed.loadCheckpoint(path.read_bytes())
+    with pytest.raises(
+        ValueError, match="made with method 'rk4', this dynamics uses 'rk5': make it with method='rk4'"
+    ):
+        other.step(1)
