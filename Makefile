@@ -15,8 +15,6 @@ run: $(STAMP)
 	$(VENV)/bin/omm-axes run
 
 LINTED := omm_axes tests validation
-# The type checker covers the core first; widen the path as the other subpackages pass.
-TYPED := omm_axes/core
 
 test: lint
 	$(VENV)/bin/python -m pytest -q
@@ -24,7 +22,7 @@ test: lint
 lint: $(STAMP)
 	$(VENV)/bin/ruff check $(LINTED)
 	$(VENV)/bin/ruff format --check $(LINTED)
-	$(VENV)/bin/mypy $(TYPED)
+	$(VENV)/bin/mypy  # the files of [tool.mypy] in pyproject.toml
 
 clean:
 	rm -rf $(VENV) build *.egg-info
