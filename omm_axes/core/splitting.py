@@ -140,8 +140,8 @@ GeneralizedForces = Callable[[NDArray, NDArray], tuple[NDArray, NDArray]]
 
 #: The free-rotor composition: (axis index, fraction of the step), symmetric about its middle.
 #: Lambdas are sorted in decreasing order, so I_1 <= I_2 <= I_3: the slowest rotation (about
-#: u_3) takes the full middle step and the fastest the outer half steps, which gives the
-#: smaller energy error of the two orderings with this middle-axis structure.
+#: u_3) takes the full middle step and the fastest the outer half steps; of the two orderings
+#: with this structure it usually has the smaller energy error.
 ROTOR_SEQUENCE: tuple[tuple[int, float], ...] = ((0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5))
 
 
