@@ -383,5 +383,5 @@ def test_agrees_with_rk5_on_propane_like_bodies():
     np.testing.assert_allclose(ratios, 4.0, rtol=0.15)
     assert errors[-1] < 1e-5
     np.testing.assert_allclose(
-        velocities, reference_velocities, rtol=0, atol=1e-3 * np.abs(reference_velocities).max()
+        velocities, reference_velocities, rtol=0, atol=1e-5 * np.abs(reference_velocities).max()
     )
