@@ -28,7 +28,44 @@ from omm_axes.core.vectors import cross, row_dots
 from omm_axes.forces import ForceBackend, as_force_backend
 from omm_axes.units import BOLTZMANN, FEMTOSECOND, to_md, to_md_array
 
-__all__ = ["FORMS", "AxisDynamics", "DynamicsCheckpoint", "RigidState", "validate_settings"]
+__all__ = [
+    "FORMS",
+    "MAX_DEVIATION_BEFORE_CORRECTION",
+    "MAX_STEP_DISPLACEMENT",
+    "AxisDynamics",
+    "DynamicsCheckpoint",
+    "IntegrationError",
+    "RigidState",
+    "validate_settings",
+]
+
+#: A step that moves any site by more than this (nm) has left molecular dynamics: no force field is
+#: resolved by steps a tenth of an atomic diameter long, so the start overlaps or the step is too large.
+MAX_STEP_DISPLACEMENT = 0.1
+#: A scheme's raw result with axes this far from orthonormal (max |u_i.u_j - delta_ij|) has diverged:
+#: a stable step of a scheme of order >= 4 leaves deviations many orders of magnitude smaller.
+MAX_DEVIATION_BEFORE_CORRECTION = 1e-2
+
+
+class IntegrationError(FloatingPointError):
+    """The integration left the physical regime (non-finite, a site jumping, axes far from orthonormal).
+
+    A ``FloatingPointError``, so that code catching NumPy's floating-point errors catches it too; the
+    stored state is the last good one. ``detail`` says what was seen, ``time`` (ps) and ``timestep``
+    (ps) where, ``speed`` the largest site speed before the step (nm/ps).
+    """
+
+    def __init__(self, step: int, time: float, timestep: float, detail: str, speed: float):
+        self.step, self.time, self.timestep, self.detail, self.speed = step, time, timestep, detail, speed
+        super().__init__(self.describe(step))
+
+    def describe(self, step: int) -> str:
+        """The one-line message, naming ``step`` as the failed step."""
+        return (
+            f"the integration diverged in step {step} (t = {self.time:.6g} ps, h = {self.timestep * 1e3:.4g} fs): "
+            f"{self.detail}; largest site speed before it {self.speed:.3g} nm/ps; the start overlaps (minimize "
+            "the energy first) or the step is too large for this scheme (see the README's largest stable steps)"
+        )
 
 
 def _checked_array(value: Any, shape: tuple[int, ...], name: str, row: str) -> NDArray[np.float64]:
@@ -141,6 +178,9 @@ class AxisDynamics:
         self._method: Scheme = make_method(**self._method_settings)
         self.bodies = body_set
         self.forces = backend
+        # Largest distance of a site from its body's centre (nm): bounds a site's move by a rotation.
+        self._radii = np.zeros(body_set.n_bodies)
+        np.maximum.at(self._radii, body_set.site_body, np.linalg.norm(body_set.body_coordinates, axis=1))
         self.correction = correction
         self._position_correction: PositionCorrection | None = corr.CORRECTIONS[correction]
         self.time = 0.0
@@ -333,13 +373,13 @@ class AxisDynamics:
         for done in range(1, steps + 1):
             h = self._method.next_timestep
             try:
-                raw = self._method.advance(self.form.derivative, self._y)
-                # One reduction instead of an elementwise test: the sum is NaN or inf if any entry is.
-                if not math.isfinite(raw.sum()):
-                    raise FloatingPointError(
-                        f"the state became non-finite at step {self.step_count + 1} (t = {self.time:.6g} ps); "
-                        "reduce the timestep or check the forces"
-                    )
+                # Overflow on the way to a blow-up is reported once, as IntegrationError, not as warnings.
+                with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                    try:
+                        raw = self._method.advance(self.form.derivative, self._y)
+                    except FloatingPointError as error:
+                        raise self._diverged(h, f"{error}") from error
+                    self._check_step(raw, h)
             except BaseException:
                 # The scheme updates its history in place: start it afresh from the stored state
                 # (also after an interrupt inside a force evaluation).
@@ -351,13 +391,66 @@ class AxisDynamics:
             self._max_deviation_before = max(self._max_deviation_before, self._deviation_before)
             self._corrected_deviation = None
             correction = None if self._position_correction is None else self._correct_positions
-            corrected = self.form.correct(raw, correction, gram)
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                corrected = self.form.correct(raw, correction, gram)
+            if not math.isfinite(corrected.sum()):
+                self._method = make_method(**self._method_settings)
+                raise self._diverged(h, "the correction of the step's result is not finite")
             self._method.accept(corrected)
             self.time += h
             self.step_count += 1
             self._set_y(corrected, self._corrected_deviation)
             if progress is not None:
                 progress(done, steps)
+
+    def _diverged(self, h: float, detail: str) -> IntegrationError:
+        return IntegrationError(self.step_count + 1, self.time, h, detail, self._largest_site_speed())
+
+    def _check_step(self, raw: NDArray, h: float) -> None:
+        """Raise IntegrationError if the scheme's raw result has left the physical regime."""
+        # One reduction instead of an elementwise test: the sum is NaN or inf if any entry is.
+        if not math.isfinite(raw.sum()):
+            raise self._diverged(h, "the state became non-finite")
+        centers, _, axes, _ = self.form.unpack(raw)
+        old_centers, _, old_axes, _ = self.form.unpack(self._y)
+        moved = np.abs(centers - old_centers).max(initial=0.0)
+        if axes.size:
+            # |sum_k x_ik (u_k' - u_k)| <= radius * ||U' - U|| over the dynamical rows (x_ik = 0 on the
+            # others, whose completion may turn freely): a bound on each site's move by the rotation.
+            change = np.where(self.bodies.dynamical[:, :, None], axes - old_axes, 0.0).reshape(len(axes), -1)
+            moved += float((self._radii * np.linalg.norm(change, axis=1)).max())
+        if moved > MAX_STEP_DISPLACEMENT:
+            raise self._diverged(h, f"a site moved up to {moved:.3g} nm in one step")
+        deviation = corr.max_constraint_deviation(axes, self.form.pairs)
+        if deviation > MAX_DEVIATION_BEFORE_CORRECTION:
+            raise self._diverged(h, f"the axes came out {deviation:.2g} from orthonormal (max |u_i.u_j - delta_ij|)")
+
+    def _largest_site_speed(self) -> float:
+        with np.errstate(over="ignore", invalid="ignore"):
+            velocities = self.site_velocities()
+        return float(np.sqrt((velocities**2).sum(axis=1).max(initial=0.0)))
+
+    def set_timestep(self, timestep: Any, start_timestep: Any | None = None) -> None:
+        """Change the step (ps or a time quantity); the scheme restarts from the current state.
+
+        The history of a multistep scheme belongs to the step it was built with, so it starts again
+        (the paper scheme with its Runge-Kutta start, at ``start_timestep``, by default scaled with
+        the step). Time, step count and state are kept.
+        """
+        h = to_md(timestep, "time", "timestep")
+        s = self.settings
+        h0 = (
+            s.start_timestep * h / s.timestep
+            if start_timestep is None
+            else to_md(start_timestep, "time", "start_timestep")
+        )
+        if h == s.timestep and h0 == s.start_timestep:
+            return
+        self.settings = validate_settings(s.method, s.form, s.correction, h, h0, s.start_steps, s.method_options)
+        self._method_settings = self.settings.scheme_arguments()
+        if self.settings.variant == "gear":
+            self._method_settings["layout"] = self.form.second_order_layout
+        self._method = make_method(**self._method_settings)
 
     # -- observables ---------------------------------------------------------------------
 

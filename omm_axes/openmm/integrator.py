@@ -57,7 +57,7 @@ import openmm.unit as unit
 from numpy.typing import NDArray
 
 from omm_axes.core.checkpoint import DynamicsCheckpoint, SchemeHistory
-from omm_axes.core.dynamics import AxisDynamics
+from omm_axes.core.dynamics import AxisDynamics, IntegrationError
 from omm_axes.core.forms import FORMS
 from omm_axes.core.rigidbody import RigidBody
 from omm_axes.core.schemes import METHODS, PREDICTOR_CORRECTORS
@@ -100,6 +100,17 @@ def _name(code: float, registry: Mapping[str, Any]) -> str | None:
     if index < 0:
         return None
     return names[index] if index < len(names) else f"#{int(code)}"
+
+
+class AxisIntegrationError(IntegrationError, openmm.OpenMMException):
+    """A blown-up integration: both an :class:`~omm_axes.core.dynamics.IntegrationError` (a
+    ``FloatingPointError``) and an ``openmm.OpenMMException``, as OpenMM's own integrators raise.
+
+    The message names OpenMM's step count; the Context holds the last good state.
+    """
+
+    def __init__(self, error: IntegrationError, step: int):
+        super().__init__(step, error.time, error.timestep, error.detail, error.speed)
 
 
 class _PermutedForces:
@@ -200,15 +211,17 @@ class AxisIntegrator(openmm.CustomIntegrator):
             _TIMESTEP,
         ):
             self.addGlobalVariable(name, 0.0)
+        # The bodies' shapes, so that a restored run uses them bit for bit. They come first: OpenMM
+        # restores variables by position, and these sit at the same place whatever the settings.
+        self.addPerDofVariable(_BODY_COORDINATES, 0.0)
+        self.addPerDofVariable(_LAMBDAS, 0.0)
         self._n_store = 2 + self._row_slots * layout.rows
         for k in range(self._n_store):
             self.addPerDofVariable(_STORE.format(k), 0.0)
-        # The bodies' shapes, so that a restored run uses them bit for bit.
-        self.addPerDofVariable(_BODY_COORDINATES, 0.0)
-        self.addPerDofVariable(_LAMBDAS, 0.0)
         # Run only if OpenMM steps this integrator itself: make that impossible to miss.
         self.addComputeGlobal(_NATIVE, f"{_NATIVE} + 1")
         self.addComputePerDof("v", "1e200")
+        self._start_substeps = int(start_substeps)
         self._groups = None if bodies is None else [list(map(int, group)) for group in bodies]
         self._context_ref: weakref.ReferenceType[openmm.Context] | None = None
         self._dynamics: AxisDynamics | None = None
@@ -381,6 +394,23 @@ class AxisIntegrator(openmm.CustomIntegrator):
         """Continue from the checkpoint that OpenMM put into the integrator's variables."""
         dynamics, _ = self._engine()
         form = dynamics.form
+        self._serial = self.getGlobalVariableByName(_SERIAL)
+        settings = dict(
+            method=str(_name(self.getGlobalVariableByName(_METHOD), METHODS)),
+            variant=_name(self.getGlobalVariableByName(_VARIANT), PREDICTOR_CORRECTORS),
+            form=str(_name(self.getGlobalVariableByName(_FORM), FORMS)),
+            timestep=self.getGlobalVariableByName(_TIMESTEP),
+        )
+        if (settings["method"], settings["variant"], settings["form"], settings["timestep"]) != (
+            dynamics.method,
+            dynamics.variant,
+            form.name,
+            dynamics.timestep,
+        ):
+            # Made with other settings: the rigid state it holds is valid, the scheme's history is not.
+            # Continue from the state in the Context (the sites as that integrator wrote them).
+            self._project(context)
+            return
 
         def vector(first: int, slots: int, size: int) -> NDArray[np.float64]:
             parts = [np.asarray(self.getPerDofVariableByName(_STORE.format(first + j))).ravel() for j in range(slots)]
@@ -390,26 +420,21 @@ class AxisIntegrator(openmm.CustomIntegrator):
         row_size = form.compact_size(dynamics.history_layout.vectors)
         rows = [vector(2 + k * self._row_slots, self._row_slots, row_size) for k in range(n_rows)]
         state = context.getState()
-        dynamics.restore(
-            DynamicsCheckpoint(
-                time=state.getTime().value_in_unit(unit.picosecond),
-                step_count=context.getStepCount(),
-                state=vector(0, 2, form.compact_size()),
-                history=SchemeHistory.from_rows(
-                    int(self.getGlobalVariableByName(_STEPS_TAKEN)),
-                    rows,
-                    nordsieck=self.getGlobalVariableByName(_HAS_NORDSIECK) > 0,
-                ),
-                max_deviation=self.getGlobalVariableByName(_MAX_DEVIATION),
-                max_deviation_before=self.getGlobalVariableByName(_MAX_DEVIATION_BEFORE),
-                force_evaluations=int(self.getGlobalVariableByName(_FORCE_EVALUATIONS)),
-                method=str(_name(self.getGlobalVariableByName(_METHOD), METHODS)),
-                variant=_name(self.getGlobalVariableByName(_VARIANT), PREDICTOR_CORRECTORS),
-                form=str(_name(self.getGlobalVariableByName(_FORM), FORMS)),
-                timestep=self.getGlobalVariableByName(_TIMESTEP),
-            )
+        checkpoint = DynamicsCheckpoint(
+            time=state.getTime().value_in_unit(unit.picosecond),
+            step_count=context.getStepCount(),
+            state=vector(0, 2, form.compact_size()),
+            history=SchemeHistory.from_rows(
+                int(self.getGlobalVariableByName(_STEPS_TAKEN)),
+                rows,
+                nordsieck=self.getGlobalVariableByName(_HAS_NORDSIECK) > 0,
+            ),
+            max_deviation=self.getGlobalVariableByName(_MAX_DEVIATION),
+            max_deviation_before=self.getGlobalVariableByName(_MAX_DEVIATION_BEFORE),
+            force_evaluations=int(self.getGlobalVariableByName(_FORCE_EVALUATIONS)),
+            **settings,
         )
-        self._serial = self.getGlobalVariableByName(_SERIAL)
+        dynamics.restore(checkpoint)
         positions, velocities, _ = self._read(context)
         self._written = (positions, velocities)
 
@@ -445,12 +470,20 @@ class AxisIntegrator(openmm.CustomIntegrator):
         dynamics, _ = self._engine()
         h = self.getStepSize().value_in_unit(unit.picosecond)
         step_count = context.getStepCount()
+        if h != dynamics.settings.timestep:
+            # setStepSize() since the last step: the scheme restarts from the current state at the new step.
+            dynamics.set_timestep(h, h / self._start_substeps)
+            self._settings = dynamics.settings
         try:
             for _ in range(steps):
                 substeps = max(1, int(round(h / dynamics.next_timestep)))
                 dynamics.step(substeps)
                 time += h
                 step_count += 1
+        except IntegrationError as error:
+            dynamics.step_count = step_count
+            self._write(context, dynamics.time, step_count)
+            raise AxisIntegrationError(error, step_count + 1) from error
         except BaseException:
             # The force evaluations left their trial positions in the Context: show the last
             # stored state instead, so that going on starts from it (at the time it has reached).

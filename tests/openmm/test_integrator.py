@@ -291,20 +291,3 @@ def test_storage_is_sized_from_the_settings(method, variant):
     stores = [name for name in names if name.startswith("axes_store")]
     rows = {"gear": 8, "adams": 8, None: 0}[variant]  # max(order + 1, start_steps) = max(8, 4 * 2)
     assert len(stores) == 2 + {"gear": 1, "adams": 2, None: 2}[variant] * rows
-
-
-def test_a_checkpoint_of_other_settings_is_refused(tmp_path):
-    system, positions = _hand_built_system()
-    path = tmp_path / "rk4.chk"
-    made = omm_axes.AxisIntegrator(1.0 * unit.femtoseconds, method="rk4")
-    context = openmm.Context(system, made, REFERENCE)
-    context.setPositions(positions)
-    made.step(3)
-    path.write_bytes(context.createCheckpoint())
-    other = omm_axes.AxisIntegrator(1.0 * unit.femtoseconds, method="rk5")  # the same variables
-    resumed = openmm.Context(system, other, REFERENCE)
-    resumed.loadCheckpoint(path.read_bytes())
-    with pytest.raises(
-        ValueError, match="made with method 'rk4', this dynamics uses 'rk5': make it with method='rk4'"
-    ):
-        other.step(1)

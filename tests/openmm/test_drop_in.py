@@ -1,0 +1,145 @@
+"""The drop-in promise: settings a user changes are honoured, foreign states load, blow-ups stop cleanly.
+
+Each test runs a tiny propane box on the Reference platform (double precision, deterministic).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import openmm
+import pytest
+from openmm import unit
+from openmm.app import Simulation
+
+from omm_axes import AxisIntegrator
+from omm_axes.models.propane import build_propane
+from omm_axes.openmm import IntegrationError, load_state
+
+SCHEMES = [("paper", "lagrangian"), ("paper", "hamiltonian"), ("rk4", "lagrangian")]
+
+
+def _simulation(integrator, cells: int = 1, seed: int = 0) -> tuple[Simulation, object]:
+    box = build_propane(cells=cells, temperature=300.0, seed=seed)
+    system, topology, positions = box.to_openmm(cutoff=0.4 if cells == 1 else 0.9, switch_distance=None)
+    simulation = Simulation(topology, system, integrator, openmm.Platform.getPlatformByName("Reference"))
+    simulation.context.setPositions(positions)
+    simulation.context.setVelocities(box.velocities)
+    return simulation, box
+
+
+def _site_state(simulation: Simulation) -> tuple[np.ndarray, np.ndarray, float]:
+    state = simulation.context.getState(getPositions=True, getVelocities=True)
+    return (
+        state.getPositions(asNumpy=True)._value,
+        state.getVelocities(asNumpy=True)._value,
+        state.getTime().value_in_unit(unit.picosecond),
+    )
+
+
+def _total_energy(simulation: Simulation) -> float:
+    state = simulation.context.getState(getEnergy=True)
+    return (state.getPotentialEnergy() + state.getKineticEnergy()).value_in_unit(unit.kilojoule_per_mole)
+
+
+@pytest.mark.parametrize(("method", "form"), SCHEMES)
+def test_set_step_size_takes_effect_at_once(method, form):
+    # After 20 steps at 2.1 fs, setStepSize(1 fs): the next 20 steps must be the run a fresh 1 fs
+    # integrator makes from the state reached, not 20 more steps of 2.1 fs.
+    changed, _ = _simulation(AxisIntegrator(2.1 * unit.femtoseconds, method, form=form))
+    changed.step(20)
+    positions, velocities, time = _site_state(changed)
+    changed.integrator.setStepSize(1.0 * unit.femtoseconds)
+    changed.step(20)
+    reference, _ = _simulation(AxisIntegrator(1.0 * unit.femtoseconds, method, form=form))
+    reference.context.setPositions(positions)
+    reference.context.setVelocities(velocities)
+    reference.context.setTime(time)
+    reference.step(20)
+    got, want = _site_state(changed), _site_state(reference)
+    assert got[2] == pytest.approx(20 * 0.0021 + 20 * 0.0010, abs=1e-15)
+    assert got[2] == pytest.approx(want[2], abs=1e-15)
+    np.testing.assert_allclose(got[0], want[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got[1], want[1], rtol=0, atol=1e-9)
+    assert changed.integrator.getStepSize().value_in_unit(unit.femtoseconds) == pytest.approx(1.0)
+
+
+def test_set_step_size_before_the_first_step():
+    changed, _ = _simulation(AxisIntegrator(2.1 * unit.femtoseconds))
+    changed.integrator.setStepSize(1.0 * unit.femtoseconds)
+    changed.step(10)
+    reference, _ = _simulation(AxisIntegrator(1.0 * unit.femtoseconds))
+    reference.step(10)
+    np.testing.assert_array_equal(_site_state(changed)[0], _site_state(reference)[0])
+
+
+@pytest.mark.parametrize(
+    "other", [dict(timestep=1.0), dict(method="rk5"), dict(form="hamiltonian"), dict(method="rk4", form="hamiltonian")]
+)
+def test_checkpoint_loaded_with_other_settings_continues_from_its_state(tmp_path, other):
+    # The stored rigid state is valid whatever the settings; only the scheme's history is not.
+    first, _ = _simulation(AxisIntegrator(2.1 * unit.femtoseconds, "paper"))
+    first.step(30)
+    before = _total_energy(first)
+    path = tmp_path / "run.chk"
+    first.saveCheckpoint(str(path))
+    timestep = other.pop("timestep", 2.1)
+    second, _ = _simulation(AxisIntegrator(timestep * unit.femtoseconds, **other))
+    second.loadCheckpoint(str(path))
+    assert _total_energy(second) == pytest.approx(before, rel=1e-12)
+    second.step(30)
+    # NVE from the same state: the energy stays where it was (the jump was to 5x its value).
+    assert _total_energy(second) == pytest.approx(before, rel=1e-4)
+    assert _site_state(second)[2] == pytest.approx(30 * 0.0021 + 30 * timestep * 1e-3, abs=1e-12)
+
+
+@pytest.mark.parametrize("saved_with", ["verlet", "langevin"])
+def test_state_of_another_integrator_loads(tmp_path, saved_with):
+    # Equilibrate with OpenMM's integrator, save the state, continue with this one.
+    if saved_with == "verlet":
+        integrator = openmm.VerletIntegrator(1.0 * unit.femtoseconds)
+    else:
+        integrator = openmm.LangevinMiddleIntegrator(300 * unit.kelvin, 1 / unit.picosecond, 1 * unit.femtoseconds)
+    other, _ = _simulation(integrator)
+    other.step(10)
+    path = tmp_path / "state.xml"
+    other.saveState(str(path))
+    positions, velocities, time = _site_state(other)
+    simulation, _ = _simulation(AxisIntegrator(2.1 * unit.femtoseconds))
+    load_state(simulation.context, str(path))
+    got = _site_state(simulation)
+    np.testing.assert_array_equal(got[0], positions)
+    assert got[2] == pytest.approx(time)
+    simulation.step(5)
+    assert math.isfinite(_total_energy(simulation))
+
+
+def _overlapping(integrator) -> Simulation:
+    simulation, box = _simulation(integrator, cells=2)
+    positions = box.positions.copy()
+    # Molecule 1 placed 0.05 nm from molecule 0: the Lennard-Jones repulsion is enormous.
+    positions[3:6] = positions[0:3] + np.array([0.05, 0.0, 0.0])
+    simulation.context.setPositions(positions)
+    return simulation
+
+
+def test_blow_up_raises_one_error_and_keeps_the_last_good_state():
+    simulation = _overlapping(AxisIntegrator(2.1 * unit.femtoseconds))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no RuntimeWarning of NumPy on the way
+        with pytest.raises(IntegrationError) as raised:
+            simulation.step(200)
+    message = str(raised.value)
+    assert "\n" not in message
+    assert "step" in message and "ps" in message
+    assert isinstance(raised.value, openmm.OpenMMException) and isinstance(raised.value, FloatingPointError)
+    positions, velocities, _ = _site_state(simulation)
+    assert np.isfinite(positions).all() and np.isfinite(velocities).all()
+    failed_at = simulation.context.getStepCount()
+    # Going on raises again (or runs), but never writes non-finite numbers into the Context.
+    with pytest.raises(IntegrationError):
+        simulation.step(200)
+    assert simulation.context.getStepCount() >= failed_at
+    assert np.isfinite(_site_state(simulation)[0]).all()
