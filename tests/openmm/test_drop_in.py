@@ -143,3 +143,39 @@ def test_blow_up_raises_one_error_and_keeps_the_last_good_state():
         simulation.step(200)
     assert simulation.context.getStepCount() >= failed_at
     assert np.isfinite(_site_state(simulation)[0]).all()
+
+
+@pytest.mark.parametrize("platform", ["Reference", "CPU"])
+def test_checkpoint_continuation_by_platform(tmp_path, platform):
+    # Reference continues bit for bit. OpenMM does not promise that on the CPU platform, for its own
+    # VerletIntegrator neither (differences near 1e-8 nm after 200 steps have been seen), so there the
+    # continuation is held to agree with the uninterrupted run as closely as Verlet's does.
+    def run(integrator, split=None):
+        box = build_propane(cells=2, temperature=300.0, seed=1)
+        system, topology, positions = box.to_openmm(cutoff=0.9, switch_distance=0.6)
+        properties = {"Threads": "1"} if platform == "CPU" else {}
+        simulation = Simulation(topology, system, integrator, openmm.Platform.getPlatformByName(platform), properties)
+        simulation.context.setPositions(positions)
+        simulation.context.setVelocities(box.velocities)
+        if split is None:
+            simulation.step(200)
+        else:
+            simulation.step(split)
+            simulation.saveCheckpoint(str(tmp_path / "run.chk"))
+            simulation.loadCheckpoint(str(tmp_path / "run.chk"))
+            simulation.step(200 - split)
+        return _site_state(simulation)[0]
+
+    straight = run(AxisIntegrator(2.1 * unit.femtoseconds))
+    resumed = run(AxisIntegrator(2.1 * unit.femtoseconds), split=100)
+    difference = float(np.abs(straight - resumed).max())
+    if platform == "Reference":
+        assert difference == 0.0
+    else:
+        verlet = float(
+            np.abs(
+                run(openmm.VerletIntegrator(2.1 * unit.femtoseconds))
+                - run(openmm.VerletIntegrator(2.1 * unit.femtoseconds), split=100)
+            ).max()
+        )
+        assert difference < 1e-6 and verlet < 1e-6
