@@ -25,7 +25,7 @@ import math
 import operator
 from dataclasses import dataclass, field, fields
 from os import PathLike
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -209,11 +209,13 @@ class PropaneModel:
     def _asymmetric_geometry(self) -> NDArray[np.float64]:
         """Unequal bonds: the triangle in its centre-of-mass principal frame (x roughly C1 -> C3, z normal)."""
         half_angle = math.radians(self.bond_angle) / 2.0
+        # __post_init__ replaces a None outer_bond_length with bond_length, so it is a float here.
+        outer_bond_length = cast(float, self.outer_bond_length)
         sites = np.array(
             [
                 [-self.bond_length * math.sin(half_angle), -self.bond_length * math.cos(half_angle), 0.0],
                 [0.0, 0.0, 0.0],
-                [self.outer_bond_length * math.sin(half_angle), -self.outer_bond_length * math.cos(half_angle), 0.0],
+                [outer_bond_length * math.sin(half_angle), -outer_bond_length * math.cos(half_angle), 0.0],
             ]
         )
         masses = self.site_masses()

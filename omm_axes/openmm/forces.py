@@ -250,23 +250,26 @@ class OpenMMForces:
     def _make_context(
         system: openmm.System, platform: str | openmm.Platform | None, properties: Mapping[str, Any] | None
     ) -> openmm.Context:
+        resolved: openmm.Platform | None
         if isinstance(platform, str):
-            platform = _platform_by_name(platform)
+            resolved = _platform_by_name(platform)
         elif platform is not None and not isinstance(platform, openmm.Platform):
             raise TypeError(f"platform must be a name, an openmm.Platform or None, got {type(platform).__name__}")
-        if properties and platform is None:
+        else:
+            resolved = platform
+        if properties and resolved is None:
             raise ValueError("platform properties need an explicit platform (got platform=None)")
         # Never stepped: OpenMM only needs an integrator to build the Context.
         integrator = openmm.VerletIntegrator(1.0e-3)
         args: list[Any] = [system, integrator]
-        if platform is not None:
-            args.append(platform)
+        if resolved is not None:
+            args.append(resolved)
             if properties:
                 args.append({str(key): str(value) for key, value in properties.items()})
         try:
             return openmm.Context(*args)
         except openmm.OpenMMException as exc:
-            where = "the fastest platform" if platform is None else f"platform {platform.getName()}"
+            where = "the fastest platform" if resolved is None else f"platform {resolved.getName()}"
             message = " ".join(str(exc).split())
             raise ValueError(f"cannot create an OpenMM Context on {where}: {message}") from None
 
