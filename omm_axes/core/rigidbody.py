@@ -11,6 +11,22 @@ Only axes with lambda_k > 0 are dynamical. A planar body (one lambda zero, e.g. 
 has x_i3 = 0 and u_3 = u_1 x u_2; a linear body (two lambdas zero) has only u_1, and any
 orthonormal completion serves as u_2, u_3.
 
+Which shapes are accepted (:meth:`RigidBody.from_sites`):
+
+* a lambda below ``ZERO_LAMBDA_TOLERANCE`` times trace A counts as zero only if dropping its
+  axis moves no site by more than ``SNAP_DISTANCE`` (1e-12 nm); sites that are linear or
+  planar only approximately are refused rather than silently flattened;
+* a non-linear body whose smallest principal moment of inertia I_1 = lambda_2 + lambda_3 is
+  below ``NEAR_LINEAR_TOLERANCE`` (1e-4) times its largest, I_3 = lambda_1 + lambda_2, is
+  refused. Its spin about the long axis has angular velocity omega_1 = L_1 / I_1 (at
+  temperature T, sqrt(k_B T / I_1) by equipartition), so the largest stable step of any
+  explicit scheme shrinks like sqrt(I_1) as the body approaches a line: a 0.3 nm three-site
+  body bent by 1e-3 nm (I_1 / I_3 ~ 1.5e-5) needs steps below about 0.5 fs at 300 K and
+  diverges at 2.1 fs. Such a body is a linear body with noise in its coordinates: make it
+  exactly linear (two dynamical moments fewer), or give it a clearly bent shape. A body
+  with a tiny lambda_3 but a proper lambda_2 (nearly planar) has no small moment of inertia
+  and is kept as a 3-D body.
+
 Conventions used throughout the package:
 
 * eigenvalues sorted in decreasing order, so the dynamical axes are always the first
@@ -39,12 +55,20 @@ __all__ = [
     "RigidBody",
     "RigidBodySet",
     "check_rigid",
+    "rigidity_matrix",
+    "spanned_dimension",
 ]
 
 #: Relative size below which an eigenvalue of A counts as zero (lambda_k < tol * trace A).
 ZERO_LAMBDA_TOLERANCE = 1e-10
+#: Largest site displacement (nm) that treating a vanishing lambda as exactly zero may cause.
+SNAP_DISTANCE = 1e-12
+#: Smallest accepted ratio of the smallest to the largest principal moment of a non-linear body.
+NEAR_LINEAR_TOLERANCE = 1e-4
 #: Sites closer than this (nm) are taken to coincide.
 COINCIDENT_DISTANCE = 1e-6
+#: Relative singular value of the centred sites below which they span fewer dimensions.
+FLAT_TOLERANCE = 1e-8
 
 
 class BodyKind(StrEnum):
@@ -106,6 +130,27 @@ def _principal_frame(masses: NDArray, relative: NDArray) -> tuple[NDArray, NDArr
     return lambdas, axes
 
 
+def _check_shape(lambdas: NDArray, body_coordinates: NDArray, n_axes: int) -> None:
+    """Refuse shapes that the principal-axis description would change or could not integrate."""
+    dropped = float(np.abs(body_coordinates[:, n_axes:]).max(initial=0.0))
+    if dropped > SNAP_DISTANCE:
+        shape = "a line" if n_axes == 1 else "a plane"
+        raise ValueError(
+            f"the sites lie within {dropped:.2g} nm of {shape} but not on it, more than the {SNAP_DISTANCE:g} nm "
+            f"a principal-axis body may move them; place them exactly on {shape} or give them a clearly "
+            f"{'bent' if n_axes == 1 else 'non-planar'} shape"
+        )
+    if n_axes >= 2:
+        smallest, largest = lambdas[1] + lambdas[2], lambdas[0] + lambdas[1]
+        ratio = smallest / largest
+        if ratio < NEAR_LINEAR_TOLERANCE:
+            raise ValueError(
+                f"the body is nearly linear: its smallest principal moment of inertia is {ratio:.2g} times its "
+                f"largest, below the {NEAR_LINEAR_TOLERANCE:g} for which its spin about the long axis stays "
+                "integrable at ordinary timesteps; place the sites exactly on a line or give them a clearly bent shape"
+            )
+
+
 @dataclass(frozen=True, eq=False)
 class RigidBody:
     """One rigid body in its principal-axis description.
@@ -150,6 +195,13 @@ class RigidBody:
             Pairs of sites whose distances are held fixed. If given, the body must be rigid
             under them (:func:`check_rigid`), otherwise a ValueError names the sites.
 
+        Raises
+        ------
+        ValueError
+            For bad masses or positions, coincident sites, sites that are linear or planar only
+            to within more than ``SNAP_DISTANCE``, and nearly linear bodies (smallest principal
+            moment below ``NEAR_LINEAR_TOLERANCE`` times the largest; see the module docstring).
+
         References
         ----------
         Perram & Petersen eqs. (2.6), (2.9)-(2.10), (2.14)-(2.15).
@@ -163,6 +215,7 @@ class RigidBody:
         lambdas, axes = _principal_frame(masses, relative)
         body_coordinates = relative @ axes.T
         n_axes = int(np.count_nonzero(lambdas))
+        _check_shape(lambdas, body_coordinates, n_axes)
         body_coordinates[:, n_axes:] = 0.0
         kind = {1: BodyKind.LINEAR, 2: BodyKind.PLANAR, 3: BodyKind.SPATIAL}[n_axes]
         for array in (masses, center, lambdas, axes, body_coordinates):
@@ -229,14 +282,108 @@ class RigidBody:
         return site_forces.sum(axis=0), self.body_coordinates.T @ site_forces
 
 
+def rigidity_matrix(positions: Any, constraints: Any) -> NDArray[np.float64]:
+    """Gradients of the constrained distances, one row per constraint (i, j).
+
+    Row (i, j) holds r_i - r_j in the three columns of site i and r_j - r_i in those of j: it
+    is half the gradient of |r_i - r_j|^2, so a displacement d of the sites keeps every
+    constrained distance to first order exactly when ``matrix @ d.ravel() == 0``.
+
+    Parameters
+    ----------
+    positions : array_like, shape=(M, 3)
+        Site positions (nm).
+    constraints : array_like of int, shape=(n_constraints, 2)
+        Constrained pairs, indices into ``positions``.
+
+    Returns
+    -------
+    ndarray, shape=(n_constraints, 3 M), dtype=float64
+    """
+    positions = np.asarray(positions, dtype=float)
+    pairs = np.asarray(constraints, dtype=int).reshape(-1, 2)
+    bond = positions[pairs[:, 0]] - positions[pairs[:, 1]]
+    matrix = np.zeros((len(pairs), positions.size))
+    rows = np.arange(len(pairs))
+    for axis in range(3):
+        matrix[rows, 3 * pairs[:, 0] + axis] = bond[:, axis]
+        matrix[rows, 3 * pairs[:, 1] + axis] = -bond[:, axis]
+    return matrix
+
+
+def spanned_dimension(positions: NDArray) -> int:
+    """Dimension of the affine hull of the sites (0 to 3), to relative ``FLAT_TOLERANCE``.
+
+    Parameters
+    ----------
+    positions : ndarray, shape=(M, 3)
+        Site positions (nm).
+    """
+    if len(positions) < 2:
+        return 0
+    spread = np.linalg.svd(positions - positions.mean(axis=0), compute_uv=False)
+    return int(np.count_nonzero(spread > FLAT_TOLERANCE * max(spread[0], 1e-300)))
+
+
+def _trilateration_closure(positions: NDArray, neighbours: list[set[int]], seed: tuple[int, ...]) -> set[int]:
+    """Sites held rigid with a constrained triangle: repeatedly add a site constrained to 3 non-collinear ones."""
+    rigid = set(seed)
+    grown = True
+    while grown:
+        grown = False
+        for site in range(len(positions)):
+            if site in rigid:
+                continue
+            anchors = sorted(neighbours[site] & rigid)
+            if len(anchors) >= 3 and spanned_dimension(positions[anchors]) >= 2:
+                rigid.add(site)
+                grown = True
+    return rigid
+
+
+def _rigid_part(positions: NDArray, pairs: NDArray) -> set[int]:
+    """The largest set of sites that trilateration from a constrained triangle proves rigid."""
+    neighbours: list[set[int]] = [set() for _ in range(len(positions))]
+    for i, j in pairs:
+        neighbours[i].add(int(j))
+        neighbours[j].add(int(i))
+    best: set[int] = set()
+    covered: set[int] = set()
+    for i, j in pairs:
+        for k in neighbours[i] & neighbours[j]:
+            if {int(i), int(j), k} <= covered or spanned_dimension(positions[[i, j, k]]) < 2:
+                continue
+            rigid = _trilateration_closure(positions, neighbours, (int(i), int(j), k))
+            covered |= rigid
+            if len(rigid) > len(best):
+                best = rigid
+            if len(best) == len(positions):
+                return best
+    return best
+
+
 def check_rigid(positions: Any, constraints: Any) -> None:
     """Raise ValueError unless the distance constraints make the sites a rigid body.
 
-    Non-collinear sites are rigid when the rigidity matrix (one row per constraint (i, j),
-    holding r_i - r_j in the columns of i and r_j - r_i in those of j) has rank 3M - 6: then
-    only rigid motions leave every constrained distance unchanged to first order. Collinear
-    sites can never be made infinitesimally rigid against bending by distances; their shape
-    is fixed when the constraint graph connects all of them, which is what is required.
+    The decision is by what the constraints fix, not by the first-order count alone.
+
+    * Non-planar sites are rigid when the rigidity matrix (:func:`rigidity_matrix`) has rank
+      3M - 6: then only rigid motions keep every constrained distance to first order, and
+      infinitesimal rigidity implies rigidity.
+    * Planar sites (M >= 4) are never infinitesimally rigid: every row of the rigidity matrix
+      lies in the plane, so each of the M out-of-plane displacements z_i n keeps all
+      constrained distances to first order, and only 3 of them are rigid motions. They change a
+      squared distance at second order only, by (z_i - z_j)^2, and may or may not be real
+      motions. A site whose distances to three non-collinear sites of a rigid set are
+      constrained is fixed up to the reflection in their plane, a discrete choice, and fixed
+      outright when it lies in that plane; so the sites are rigid when, starting from a
+      constrained triangle, such steps reach all of them. Every pair distance constrained is
+      the simplest case (the distance matrix fixes the shape up to rigid motion and
+      reflection). Non-planar sites that fail the rank test are accepted by the same argument.
+    * Collinear sites (M >= 3) are refused: bond constraints alone leave bending free, and a
+      constrained triangle of collinear sites is degenerate, its three distance constraints are
+      dependent and no constraint solver can hold them. Such a rod is rigid only by
+      declaration: build it with :meth:`RigidBody.from_sites` without constraints.
 
     Parameters
     ----------
@@ -250,29 +397,47 @@ def check_rigid(positions: Any, constraints: Any) -> None:
     pairs = np.asarray(constraints, dtype=int).reshape(-1, 2)
     if pairs.size and (pairs.min() < 0 or pairs.max() >= n_sites):
         raise ValueError(f"constraint indices must lie in 0..{n_sites - 1}, got {pairs.tolist()}")
-    relative = positions - positions.mean(axis=0)
-    _, spread, directions = np.linalg.svd(relative)
-    collinear = spread.size < 2 or spread[1] < 1e-8 * max(spread[0], 1e-300)
-    if collinear:
-        # Along the line the rigidity matrix is the signed incidence matrix of the graph.
-        components = (relative @ directions[0])[:, None]
-        bond = components[pairs[:, 0]] - components[pairs[:, 1]]
-        n_cols, needed = 1, n_sites - 1
-    else:
-        bond = positions[pairs[:, 0]] - positions[pairs[:, 1]]
-        n_cols, needed = 3, 3 * n_sites - 6
-    matrix = np.zeros((len(pairs), n_cols * n_sites))
-    rows = np.arange(len(pairs))
-    for axis in range(n_cols):
-        matrix[rows, n_cols * pairs[:, 0] + axis] = bond[:, axis]
-        matrix[rows, n_cols * pairs[:, 1] + axis] = -bond[:, axis]
+    sites = list(range(n_sites))
+    dimension = spanned_dimension(positions)
+    if dimension <= 1:
+        constrained = {tuple(sorted(map(int, pair))) for pair in pairs}
+        if n_sites == 2:
+            if (0, 1) not in constrained:
+                raise ValueError("sites [0, 1] are not rigid under their 0 constraints: constrain their distance")
+            return
+        neighbours = [{j for pair in constrained for j in pair if i in pair} - {i} for i in sites]
+        triangle = next(
+            ((i, j, k) for i, j in sorted(constrained) for k in sorted(neighbours[i] & neighbours[j]) if k > j), None
+        )
+        if triangle is not None:
+            raise ValueError(
+                f"sites {sites} lie on a line, so the constrained triangle {list(triangle)} is degenerate and its "
+                "three distance constraints are dependent; constrain only the bonds and declare the rod rigid"
+            )
+        raise ValueError(
+            f"sites {sites} lie on a line and their {len(pairs)} constraints fix only bond lengths, not bending, "
+            "so they are not a rigid body; declare the rod rigid explicitly if it is meant to be one"
+        )
+    matrix = rigidity_matrix(positions, pairs)
     scale = max(float(np.abs(matrix).max(initial=0.0)), 1e-300)
     rank = int(np.linalg.matrix_rank(matrix, tol=1e-8 * scale)) if len(pairs) else 0
-    if rank < needed:
+    needed = 3 * n_sites - 6
+    if rank >= needed:
+        return
+    rigid = _rigid_part(positions, pairs)
+    if len(rigid) == n_sites:
+        return
+    if dimension == 2 and n_sites >= 4:
+        loose = [site for site in sites if site not in rigid]
         raise ValueError(
-            f"sites {list(range(n_sites))} are not rigid under their {len(pairs)} constraints: "
-            f"{needed - rank} internal degree(s) of freedom left free; add constraints between them"
+            f"sites {sites} are not rigid under their {len(pairs)} constraints: they are planar, and sites {loose} "
+            f"are not held by constrained distances to three non-collinear sites of the rigid part {sorted(rigid)}, "
+            "so the shape can fold out of its plane; constrain such distances (e.g. all pair distances)"
         )
+    raise ValueError(
+        f"sites {sites} are not rigid under their {len(pairs)} constraints: "
+        f"{needed - rank} internal degree(s) of freedom left free; add constraints between them"
+    )
 
 
 class RigidBodySet:

@@ -4,8 +4,19 @@ A cluster's shape is taken from its constraint distances: starting from the give
 Gauss-Newton steps (minimum-norm, so the nearest such shape is found and its handedness kept)
 make every constrained distance exact. Identical molecules of up to three sites (same masses,
 same constraints; such shapes are achiral) share one shape, computed once. Particles in no
-cluster are free point masses. Explicit groups of particles can be given instead; their shape is then
-the positions given.
+cluster are free point masses. Explicit groups of particles can be given instead; their shape is
+the positions given, with every constraint inside the group made exact in the same way.
+
+What is refused, before any constraint solver sees the System (one-line ValueError naming the
+particles):
+
+* a constrained triangle whose distances fit only a straight (degenerate) triangle, or none:
+  its three constraints are dependent and OpenMM's solver returns NaN;
+* a cluster whose particles lie on a line and whose constraints fix bond lengths only: bending
+  is free, so it is not a rigid body (list it in explicit groups to move it as a rigid rod);
+* a cluster that its constraints do not make rigid (:func:`~omm_axes.core.rigidbody.check_rigid`,
+  which accepts planar clusters held by all pair distances, or more generally by trilateration);
+* shapes that :meth:`~omm_axes.core.rigidbody.RigidBody.from_sites` refuses (nearly linear).
 """
 
 from __future__ import annotations
@@ -19,7 +30,7 @@ from numpy.typing import NDArray
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from omm_axes.core.rigidbody import RigidBody, check_rigid
+from omm_axes.core.rigidbody import RigidBody, check_rigid, rigidity_matrix, spanned_dimension
 
 __all__ = ["SystemBodies", "bodies_from_system", "constrained_shape"]
 
@@ -37,20 +48,38 @@ class SystemBodies:
     n_particles : int
     removed_degrees_of_freedom : int
         3 if the System has a CMMotionRemover, else 0.
+    constraints_independent : bool
+        False when the constraints of some body are dependent at its shape (a planar cluster of
+        4 or more sites, or more constraints than 3M - 6 in 3-D). OpenMM's constraint solver
+        returns NaN for such constraints from any state that violates them, so a state must then
+        be made rigid by the projection onto rigid motion alone.
     """
 
     bodies: list[RigidBody]
     order: NDArray[np.int64]
     n_particles: int
     removed_degrees_of_freedom: int
+    constraints_independent: bool = True
 
     @property
     def identity_order(self) -> bool:
         return bool(np.array_equal(self.order, np.arange(self.n_particles)))
 
 
+#: Relative singular value of a solved shape below which it is completed in its plane or line. The default
+#: tolerance leaves up to about 1e-6 of the size off the plane; a shape this flat has lambda_3 near the
+#: threshold at which RigidBody counts it as zero, and it is flattened only where the distances allow.
+_FLAT_SHAPE = 1e-5
+
+
 def constrained_shape(positions: NDArray, pairs: NDArray, distances: NDArray, tolerance: float = 1e-13) -> NDArray:
     """Positions nearest to ``positions`` that satisfy every constrained distance exactly.
+
+    Out of the plane of a planar solution (off the line of a linear one) a squared distance
+    changes only quadratically, so Gauss-Newton converges there only linearly and stops with
+    the sites up to about sqrt(tolerance) times the size off the plane. A solution that flat is
+    therefore projected onto its plane (line) and solved again there, where the steps stay; the
+    flat solution is kept if it satisfies the distances, the first one otherwise.
 
     Parameters
     ----------
@@ -59,8 +88,27 @@ def constrained_shape(positions: NDArray, pairs: NDArray, distances: NDArray, to
     pairs : ndarray of int, shape=(n, 2)
     distances : ndarray, shape=(n,)
         Constraint distances (nm).
+    tolerance : float
+        Largest relative error of a squared constraint distance, relative to the largest one.
+
+    Returns
+    -------
+    ndarray, shape=(M, 3), dtype=float64
     """
-    shape = np.array(positions, dtype=float)
+    shape = _gauss_newton(np.array(positions, dtype=float), pairs, distances, tolerance)
+    center = shape.mean(axis=0)
+    _, spread, directions = np.linalg.svd(shape - center)
+    flat = int(np.count_nonzero(spread > _FLAT_SHAPE * max(spread[0], 1e-300)))
+    if flat == 3 or np.all(spread[flat:] == 0.0):
+        return shape
+    basis = directions[:flat]
+    try:
+        return _gauss_newton(center + (shape - center) @ basis.T @ basis, pairs, distances, tolerance)
+    except ValueError:
+        return shape
+
+
+def _gauss_newton(shape: NDArray, pairs: NDArray, distances: NDArray, tolerance: float) -> NDArray:
     rows = np.arange(len(pairs))
     for _ in range(50):
         bond = shape[pairs[:, 0]] - shape[pairs[:, 1]]
@@ -91,6 +139,29 @@ def _particle_masses(system) -> NDArray:
     return masses
 
 
+def _degenerate_triangle(pairs: NDArray, distances: NDArray) -> tuple[list[int], list[float]] | None:
+    """A triangle of mutually constrained sites whose distances fit only a straight triangle, or none."""
+    length = {}
+    for (i, j), distance in zip(pairs.tolist(), distances.tolist(), strict=True):
+        length[min(i, j), max(i, j)] = distance
+    neighbours: dict[int, set[int]] = {}
+    for i, j in length:
+        neighbours.setdefault(i, set()).add(j)
+        neighbours.setdefault(j, set()).add(i)
+    for i, j in sorted(length):
+        for k in sorted(neighbours[i] & neighbours[j]):
+            if k <= j:
+                continue
+            sides = sorted([length[i, j], length[j, k], length[i, k]])
+            if sides[0] + sides[1] - sides[2] <= _DEGENERATE_TRIANGLE * sides[2]:
+                return [i, j, k], [length[i, j], length[j, k], length[i, k]]
+    return None
+
+
+#: A constrained triangle is degenerate when its two shorter sides exceed the longest by less than this, relatively.
+_DEGENERATE_TRIANGLE = 1e-8
+
+
 def bodies_from_system(system, positions: Any, groups: Sequence[Sequence[int]] | None = None) -> SystemBodies:
     """Find the rigid bodies of ``system``.
 
@@ -101,13 +172,16 @@ def bodies_from_system(system, positions: Any, groups: Sequence[Sequence[int]] |
         Current positions (nm); they fix the handedness of each shape.
     groups : sequence of sequences of int, optional
         Explicit rigid groups of particles; the others are free point masses. Without it,
-        bodies are the clusters of constrained particles.
+        bodies are the clusters of constrained particles. A group's shape is its positions
+        with the constraints inside the group made exact (:func:`constrained_shape`).
 
     Raises
     ------
     ValueError
-        For a cluster that is not rigid (the message names its particles), overlapping or
-        out-of-range groups, massless particles and virtual sites.
+        For a cluster that is not rigid, a straight chain held by bond constraints only, a
+        constrained triangle that only a straight triangle fits, a nearly linear shape (the
+        message names the particles), overlapping or out-of-range groups, massless particles and
+        virtual sites.
     """
     import openmm
 
@@ -155,8 +229,9 @@ def bodies_from_system(system, positions: Any, groups: Sequence[Sequence[int]] |
     by_cluster = np.argsort(constraint_cluster, kind="stable")
     bounds = np.searchsorted(constraint_cluster[by_cluster], np.arange(len(clusters) + 1))
 
-    shapes: dict[tuple, RigidBody] = {}
+    shapes: dict[tuple, tuple[RigidBody, bool]] = {}
     bodies = []
+    all_independent = True
     for c, cluster in enumerate(clusters):
         if cluster.size == 1:
             bodies.append(RigidBody.point_mass(masses[cluster[0]]))
@@ -168,18 +243,52 @@ def bodies_from_system(system, positions: Any, groups: Sequence[Sequence[int]] |
         shareable = groups is None and cluster.size <= 3
         body = shapes.get(key) if shareable else None
         if body is None:
-            sites = positions[cluster]
-            try:
-                if groups is None:
-                    check_rigid(sites, local)
-                    sites = constrained_shape(sites, local, distances[mine])
-                body = RigidBody.from_sites(masses[cluster], sites)
-            except ValueError as error:
-                raise ValueError(f"particles {cluster.tolist()}: {error}") from None
+            body, independent = _cluster_body(
+                masses[cluster], positions[cluster], local, distances[mine], cluster, groups
+            )
             if shareable:
-                shapes[key] = body
+                shapes[key] = body, independent
+        else:
+            body, independent = body
+        all_independent &= independent
         bodies.append(body)
 
     removed = 3 if any(isinstance(f, openmm.CMMotionRemover) for f in system.getForces()) else 0
     order = np.concatenate(clusters).astype(np.int64)
-    return SystemBodies(bodies, order, n_particles, removed)
+    return SystemBodies(bodies, order, n_particles, removed, all_independent)
+
+
+def _cluster_body(
+    masses: NDArray, sites: NDArray, local: NDArray, distances: NDArray, cluster: NDArray, groups: Any
+) -> tuple[RigidBody, bool]:
+    """The body of one cluster or group, and whether its constraints are independent at its shape."""
+    particles = cluster.tolist()
+    triangle = _degenerate_triangle(local, distances)
+    if triangle is not None:
+        corners, sides = triangle
+        names = [particles[c] for c in corners]
+        raise ValueError(
+            f"particles {particles}: the constrained distances {', '.join(f'{d:.6g}' for d in sides)} nm between "
+            f"particles {names} fit only a straight triangle, or none, so the three constraints are dependent and "
+            f"OpenMM's constraint solver returns NaN; remove the constraint between particles {names[0]} and "
+            f"{names[2]} and list the particles as one rigid group (AxisIntegrator(bodies=...)) to keep them straight"
+        )
+    if groups is None and len(particles) >= 3 and spanned_dimension(sites) <= 1:
+        raise ValueError(
+            f"particles {particles} lie on a line and their {len(local)} constraints fix only bond lengths, not "
+            "bending, so they are not a rigid body; integrate the flexible chain with an OpenMM integrator, or "
+            "list the particles as one rigid group (AxisIntegrator(bodies=...)) to move them as a rigid rod"
+        )
+    try:
+        if groups is None:
+            check_rigid(sites, local)
+        if len(local):
+            sites = constrained_shape(sites, local, distances)
+        body = RigidBody.from_sites(masses, sites)
+    except ValueError as error:
+        raise ValueError(f"particles {particles}: {error}") from None
+    if not len(local):
+        return body, True
+    matrix = rigidity_matrix(sites, local)
+    rank = int(np.linalg.matrix_rank(matrix, tol=1e-8 * float(np.abs(matrix).max())))
+    return body, rank == len(local)

@@ -6,7 +6,7 @@ import numpy as np
 import openmm.unit as unit
 import pytest
 
-from omm_axes import RigidBody, RigidBodySet
+from omm_axes import AxisDynamics, RigidBody, RigidBodySet
 from omm_axes.core.rigidbody import check_rigid
 from tests.bodies import BODY_SITES, random_rotation, rigid_site_state
 
@@ -146,9 +146,8 @@ def test_check_rigid():
     with pytest.raises(ValueError, match="1 internal degree"):
         check_rigid(tetra, all_pairs[:-1])
     check_rigid(BODY_SITES["linear2"][1], [(0, 1)])
-    check_rigid(BODY_SITES["linear3"][1], [(0, 1), (1, 2)])
     with pytest.raises(ValueError, match="not rigid"):
-        check_rigid(BODY_SITES["linear3"][1], [(0, 1)])
+        check_rigid(BODY_SITES["linear2"][1], [])
 
 
 @pytest.mark.parametrize(
@@ -204,3 +203,91 @@ def test_equal_site_counts_take_the_same_results_as_single_bodies():
         fr, fk = body.generalized_forces(forces[block])
         np.testing.assert_allclose(center_forces[b], fr, atol=1e-13)
         np.testing.assert_allclose(axis_forces[b], fk, atol=1e-13)
+
+
+def _thermal_velocities(masses, rng, temperature=300.0):
+    kt = 0.00831446261815324 * temperature
+    return rng.normal(size=(masses.size, 3)) * np.sqrt(kt / masses)[:, None]
+
+
+@pytest.mark.parametrize("offset", [1e-7, 1e-6, 1e-5, 1e-4, 1e-3])
+def test_nearly_linear_bodies_are_integrated_stably_or_refused(offset):
+    """Three sites 0.3 nm long, the middle one off the axis: never silently straightened, never diverging."""
+    masses = np.array([12.0, 14.0, 16.0])
+    positions = (
+        np.array([[0.0, 0.0, 0.0], [0.15, offset, 0.0], [0.3, 0.0, 0.0]]) @ random_rotation(np.random.default_rng(1)).T
+    )
+    try:
+        body = RigidBody.from_sites(masses, positions)
+    except ValueError as error:
+        message = str(error)
+        assert "\n" not in message
+        assert ("1e-12 nm" in message and "exactly on a line" in message) or (
+            "nearly linear" in message and "below the 0.0001" in message
+        )
+        return
+    np.testing.assert_allclose(body.site_positions(body.center, body.axes), positions, rtol=0, atol=1e-12)
+    dynamics = AxisDynamics([body], None, method="paper", timestep=0.0021, start_timestep=0.000525)
+    dynamics.set_site_state(positions, _thermal_velocities(masses, np.random.default_rng(2)))
+    energy = dynamics.energies()["total"]
+    dynamics.step(500)
+    assert dynamics.energies()["total"] == pytest.approx(energy, rel=1e-6)
+
+
+def test_nearly_linear_refusal_states_the_ratio_and_the_remedy():
+    masses = np.array([12.0, 14.0, 16.0])
+    with pytest.raises(ValueError, match=r"1\.5e-05 times its largest, below the 0\.0001 .* exactly on a line"):
+        RigidBody.from_sites(masses, [[0.0, 0.0, 0.0], [0.15, 1e-3, 0.0], [0.3, 0.0, 0.0]])
+    with pytest.raises(ValueError, match=r"within 6\.6e-08 nm of a line but not on it"):
+        RigidBody.from_sites(masses, [[0.0, 0.0, 0.0], [0.15, 1e-7, 0.0], [0.3, 0.0, 0.0]])
+    bent = RigidBody.from_sites(masses, [[0.0, 0.0, 0.0], [0.15, 0.03, 0.0], [0.3, 0.0, 0.0]])
+    assert bent.kind == "planar"
+
+
+@pytest.mark.parametrize("offset, kind", [(1e-7, None), (1e-4, "3d")])
+def test_nearly_planar_bodies_are_kept_or_refused_but_never_flattened(offset, kind):
+    """A tiny lambda_3 leaves every moment of inertia proper; only flattening it would change the shape."""
+    masses = np.array([12.0, 14.0, 16.0, 1.0])
+    positions = np.array([[0.0, 0.0, 0.0], [0.15, 0.1, 0.0], [0.3, 0.0, 0.0], [0.1, 0.05, offset]])
+    if kind is None:
+        with pytest.raises(ValueError, match="of a plane but not on it"):
+            RigidBody.from_sites(masses, positions)
+        return
+    body = RigidBody.from_sites(masses, positions)
+    assert body.kind == kind
+    dynamics = AxisDynamics([body], None, method="paper", timestep=0.0021, start_timestep=0.000525)
+    dynamics.set_site_state(positions, _thermal_velocities(masses, np.random.default_rng(4)))
+    energy = dynamics.energies()["total"]
+    dynamics.step(500)
+    assert dynamics.energies()["total"] == pytest.approx(energy, rel=1e-6)
+
+
+def _all_pairs(n):
+    return [(i, j) for i in range(n) for j in range(i + 1, n)]
+
+
+def test_planar_sites_are_rigid_when_the_constraints_fix_them():
+    """Planar frameworks are never infinitesimally rigid in 3-D; trilateration decides."""
+    quad = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.1, 0.12, 0.0], [0.0, 0.1, 0.0]])
+    check_rigid(quad, _all_pairs(4))
+    # A fifth site held by three non-collinear sites of the rigid quadrilateral.
+    check_rigid(np.vstack([quad, [[0.05, 0.2, 0.0]]]), _all_pairs(4) + [(4, 1), (4, 2), (4, 3)])
+    # The quadrilateral with one diagonal folds about it (a butterfly).
+    butterfly = [(0, 1), (1, 2), (2, 3), (3, 0), (0, 2)]
+    with pytest.raises(ValueError, match=r"sites \[3\] are not held .* part \[0, 1, 2\], .*fold out"):
+        check_rigid(quad, butterfly)
+    # Tilted out of the coordinate planes, the same decisions.
+    tilted = quad @ random_rotation(np.random.default_rng(6)).T
+    check_rigid(tilted, _all_pairs(4))
+    with pytest.raises(ValueError, match="fold out of its plane"):
+        check_rigid(tilted, butterfly)
+
+
+def test_collinear_sites_are_not_rigid_under_distance_constraints():
+    chain = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.2, 0.0, 0.0], [0.3, 0.0, 0.0]])
+    with pytest.raises(ValueError, match="fix only bond lengths, not bending"):
+        check_rigid(chain, [(0, 1), (1, 2), (2, 3)])
+    with pytest.raises(ValueError, match="fix only bond lengths, not bending"):
+        check_rigid(chain[:3], [(0, 1), (1, 2)])
+    with pytest.raises(ValueError, match=r"triangle \[0, 1, 2\] is degenerate"):
+        check_rigid(chain[:3], _all_pairs(3))

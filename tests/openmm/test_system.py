@@ -6,6 +6,7 @@ import numpy as np
 import openmm
 import pytest
 
+from omm_axes import AxisIntegrator
 from omm_axes.models.propane import build_propane
 from omm_axes.openmm.system import bodies_from_system, constrained_shape
 
@@ -66,3 +67,85 @@ def test_constrained_shape_is_the_nearest_exact_shape():
         np.linalg.norm(result[pairs[:, 0]] - result[pairs[:, 1]], axis=1), distances, rtol=1e-12
     )
     assert np.abs(result - shape).max() < 1e-3  # handedness and placement kept
+
+
+def _constrained_system(masses, constraints):
+    system = openmm.System()
+    for mass in masses:
+        system.addParticle(mass)
+    for i, j, distance in constraints:
+        system.addConstraint(i, j, distance)
+    return system
+
+
+def _pair_distances(body, pairs):
+    sites = body.site_positions(body.center, body.axes)
+    return np.array([np.linalg.norm(sites[i] - sites[j]) for i, j in pairs])
+
+
+def test_explicit_groups_take_the_constraint_distances():
+    """A group's constrained distances come from the System, its other distances from the positions."""
+    system = _constrained_system([12.0, 1.0, 1.0, 16.0], [(0, 1, 0.109), (0, 2, 0.109), (1, 2, 0.178)])
+    positions = np.array([[0.0, 0.0, 0.0], [0.1, 0.02, 0.0], [-0.03, 0.1, 0.01], [0.05, 0.05, 0.12]])
+    found = bodies_from_system(system, positions, groups=[[0, 1, 2, 3]])
+    body = found.bodies[0]
+    np.testing.assert_allclose(_pair_distances(body, [(0, 1), (0, 2), (1, 2)]), [0.109, 0.109, 0.178], atol=1e-12)
+    start = np.linalg.norm(positions[3] - positions[:3], axis=1)
+    assert np.abs(_pair_distances(body, [(3, 0), (3, 1), (3, 2)]) - start).max() < 0.02  # nearest shape
+
+
+def test_axis_integrator_with_groups_keeps_the_constraint_distances():
+    system = _constrained_system([12.0, 1.0, 1.0], [(0, 1, 0.109), (0, 2, 0.109), (1, 2, 0.178)])
+    positions = np.array([[0.0, 0.0, 0.0], [0.1, 0.02, 0.0], [-0.03, 0.1, 0.01]])
+    integrator = AxisIntegrator(0.001, bodies=[[0, 1, 2]])
+    context = openmm.Context(system, integrator, openmm.Platform.getPlatformByName("Reference"))
+    context.setPositions(positions)
+    integrator.step(5)
+    sites = context.getState(getPositions=True).getPositions(asNumpy=True)._value
+    distances = [np.linalg.norm(sites[i] - sites[j]) for i, j in ((0, 1), (0, 2), (1, 2))]
+    np.testing.assert_allclose(distances, [0.109, 0.109, 0.178], atol=1e-9)
+
+
+@pytest.mark.parametrize("bend", [0.0, 0.02])
+def test_constrained_straight_triangle_is_refused_before_any_solver(bend):
+    """Distances 0.1 + 0.1 = 0.2 fit only a degenerate triangle; OpenMM's solver would return NaN."""
+    system = _constrained_system([12.0, 12.0, 12.0], [(0, 1, 0.1), (1, 2, 0.1), (0, 2, 0.2)])
+    positions = np.array([[0.0, 0.0, 0.0], [0.1, bend, 0.0], [0.2, 0.0, 0.0]])
+    with pytest.raises(ValueError, match=r"^particles \[0, 1, 2\]: .* fit only a straight triangle") as error:
+        bodies_from_system(system, positions)
+    assert "\n" not in str(error.value) and "remove the constraint between particles 0 and 2" in str(error.value)
+    integrator = AxisIntegrator(0.001)
+    context = openmm.Context(system, integrator, openmm.Platform.getPlatformByName("Reference"))
+    context.setPositions(positions)
+    with pytest.raises(ValueError, match="fit only a straight triangle"):
+        integrator.step(1)
+
+
+def test_straight_chains_with_bond_constraints_are_refused_not_frozen():
+    """Bonds alone leave a straight chain free to bend, as a VerletIntegrator shows; it is not a rigid body."""
+    chain = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.2, 0.0, 0.0], [0.3, 0.0, 0.0]])
+    system = _constrained_system([12.0] * 4, [(0, 1, 0.1), (1, 2, 0.1), (2, 3, 0.1)])
+    with pytest.raises(ValueError, match=r"^particles \[0, 1, 2, 3\] lie on a line .* not bending"):
+        bodies_from_system(system, chain)
+    three = _constrained_system([16.0, 12.0, 16.0], [(0, 1, 0.1), (1, 2, 0.1)])
+    with pytest.raises(ValueError, match=r"^particles \[0, 1, 2\] lie on a line .* not bending"):
+        bodies_from_system(three, chain[:3])
+    # Declared rigid, the same chain is a rigid rod with the constrained bond lengths.
+    rod = bodies_from_system(three, chain[:3] + [[0, 0, 0], [0.01, 0, 0], [0, 0, 0]], groups=[[0, 1, 2]]).bodies[0]
+    assert rod.kind == "linear"
+    np.testing.assert_allclose(_pair_distances(rod, [(0, 1), (1, 2)]), [0.1, 0.1], atol=1e-12)
+
+
+@pytest.mark.parametrize("noise", [0.0, 1e-3])
+def test_planar_clusters_with_all_distances_constrained_are_bodies(noise):
+    shape = np.array([[0.0, 0.0, 0.0], [0.14, 0.0, 0.0], [0.16, 0.13, 0.0], [0.02, 0.12, 0.0], [0.08, 0.2, 0.0]])
+    pairs = [(i, j) for i in range(5) for j in range(i + 1, 5)]
+    distances = [float(np.linalg.norm(shape[i] - shape[j])) for i, j in pairs]
+    system = _constrained_system(
+        [12.0, 1.0, 14.0, 16.0, 1.0], [(i, j, d) for (i, j), d in zip(pairs, distances, strict=True)]
+    )
+    start = shape + noise * np.random.default_rng(3).normal(size=shape.shape)
+    found = bodies_from_system(system, start)
+    assert [str(body.kind) for body in found.bodies] == ["planar"]
+    np.testing.assert_allclose(_pair_distances(found.bodies[0], pairs), distances, atol=1e-12)
+    assert not found.constraints_independent  # OpenMM's solver cannot take 10 constraints on 5 planar sites
