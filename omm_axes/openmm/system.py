@@ -89,7 +89,7 @@ def constrained_shape(positions: NDArray, pairs: NDArray, distances: NDArray, to
     distances : ndarray, shape=(n,)
         Constraint distances (nm).
     tolerance : float
-        Largest relative error of a squared constraint distance, relative to the largest one.
+        Every constrained distance is made exact to ``tolerance / 2`` times the largest one.
 
     Returns
     -------
@@ -113,7 +113,8 @@ def _gauss_newton(shape: NDArray, pairs: NDArray, distances: NDArray, tolerance:
     for _ in range(50):
         bond = shape[pairs[:, 0]] - shape[pairs[:, 1]]
         residual = np.einsum("ij,ij->i", bond, bond) - distances**2
-        if np.abs(residual).max(initial=0.0) <= tolerance * max(distances.max(initial=1.0), 1e-300) ** 2:
+        # |r_k| = |d_k'^2 - d_k^2| ~ 2 d_k |d_k' - d_k|: every distance exact to tolerance * d_max / 2, short ones too.
+        if np.all(np.abs(residual) <= tolerance * distances * max(distances.max(initial=1.0), 1e-300)):
             return shape
         jacobian = np.zeros((len(pairs), shape.size))
         for axis in range(3):
