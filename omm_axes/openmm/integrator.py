@@ -316,7 +316,9 @@ class AxisIntegrator(openmm.CustomIntegrator):
             stop = start + body.n_sites
             bodies.append(RigidBody.from_principal_frame(body.masses, lambdas[start], coordinates[start:stop]))
             start = stop
-        return SystemBodies(bodies, found.order, found.n_particles, found.removed_degrees_of_freedom)
+        return SystemBodies(
+            bodies, found.order, found.n_particles, found.removed_degrees_of_freedom, found.constraints_independent
+        )
 
     # -- state exchange with the Context ---------------------------------------------------------
 
@@ -352,7 +354,10 @@ class AxisIntegrator(openmm.CustomIntegrator):
     def _project(self, context: openmm.Context) -> None:
         """Make the Context's state rigid with OpenMM's solver, then project it onto rigid motion."""
         tolerance = self.getConstraintTolerance()
-        if context.getSystem().getNumConstraints():
+        _, found = self._engine()
+        # OpenMM's solver returns NaN for dependent constraints (all pair distances of a planar or
+        # larger cluster); the projection onto the exact constrained shapes makes such starts rigid alone.
+        if context.getSystem().getNumConstraints() and found.constraints_independent:
             context.applyConstraints(tolerance)
             context.applyVelocityConstraints(tolerance)
         positions, velocities, state = self._read(context)

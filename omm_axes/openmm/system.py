@@ -242,15 +242,12 @@ def bodies_from_system(system, positions: Any, groups: Sequence[Sequence[int]] |
         key = (tuple(np.round(masses[cluster], 12)), tuple(map(tuple, local)), tuple(np.round(distances[mine], 12)))
         # Shapes with at most three sites are achiral, so identical clusters can share one.
         shareable = groups is None and cluster.size <= 3
-        body = shapes.get(key) if shareable else None
-        if body is None:
-            body, independent = _cluster_body(
-                masses[cluster], positions[cluster], local, distances[mine], cluster, groups
-            )
+        shared = shapes.get(key) if shareable else None
+        if shared is None:
+            shared = _cluster_body(masses[cluster], positions[cluster], local, distances[mine], cluster, groups)
             if shareable:
-                shapes[key] = body, independent
-        else:
-            body, independent = body
+                shapes[key] = shared
+        body, independent = shared
         all_independent &= independent
         bodies.append(body)
 
