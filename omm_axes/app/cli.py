@@ -58,15 +58,40 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--image-sum", action="store_true", help="numpy platform: sum all periodic images (any cutoff)")
     run.add_argument("--platform", default="numpy", help="numpy (double-precision NumPy forces) or an OpenMM platform")
     run.add_argument("--integrator", default="paper", help="paper, rk5, rk4, or verlet (OpenMM, with constraints)")
-    run.add_argument("--form", default="lagrangian", help="lagrangian or hamiltonian")
-    run.add_argument("--no-correction", action="store_true", help="switch the section-4 correction off")
+    run.add_argument("--form", help="lagrangian (default) or hamiltonian; not with --integrator verlet")
+    run.add_argument(
+        "--no-correction",
+        action="store_true",
+        help="switch the section-4 correction off; not with --integrator verlet",
+    )
     run.add_argument("--timestep", type=float, default=2.1, help="timestep, fs (default 2.1)")
     run.add_argument(
         "--start-timestep", type=float, help="numpy platform, paper scheme: RK5 start step, fs (default 0.52)"
     )
     run.add_argument("--steps", type=_positive_int, default=1000, help="number of steps (default 1000)")
     run.add_argument("--report-interval", type=_positive_int, default=10, help="steps between reports and frames")
-    run.add_argument("--output", type=Path, help="write topology.pdb, trajectory.dcd, energies.csv, ... here")
+    run.add_argument(
+        "--output",
+        type=Path,
+        help="write topology.pdb, trajectory.dcd, energies.csv, ... here (a new or empty folder). The run writes "
+        "into OUTPUT.partial-<random> beside it and renames that to OUTPUT when complete (to OUTPUT.1, ... if "
+        "another run took OUTPUT meanwhile). trajectory.dcd has a frame per row of energies.csv, frame 0 the "
+        "start; each molecule is whole and wrapped into the box by its centre of mass",
+    )
+    run.add_argument(
+        "--checkpoint-interval",
+        type=_positive_int,
+        metavar="N",
+        help="with --output: save a checkpoint every N steps (a multiple of --report-interval) into the "
+        "in-progress folder, whose path is printed at the start; a run stopped or killed is continued with --resume",
+    )
+    run.add_argument(
+        "--resume",
+        type=Path,
+        metavar="FOLDER",
+        help="continue a run with checkpoints from its in-progress folder OUTPUT.partial-<random> (the one printed "
+        "at its start), with its settings, from its last checkpoint; the result is that of an uninterrupted run",
+    )
     bench = commands.add_parser("bench", help="steps/s of this integrator beside OpenMM's, interleaved, in one run")
     bench.add_argument("--molecules", type=_positive_int, nargs="+", default=[16, 250, 2000, 8192])
     bench.add_argument("--contenders", nargs="+", default=["force", "verlet", "paper", "rk5", "rk4", "numpy"])
@@ -115,9 +140,36 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run(args: argparse.Namespace) -> int:
-    from omm_axes.app.runs import OUTPUT_FILES, PropaneRun, run_propane
+def _notice(line: str) -> None:
+    print(f"omm-axes run: {line}", file=sys.stderr, flush=True)
 
+
+#: Options of ``run`` that a resumed run takes from its folder instead.
+_SETTING_OPTIONS = (
+    "cells temperature density seed cutoff switch_distance image_sum platform integrator form no_correction "
+    "timestep start_timestep steps report_interval output checkpoint_interval"
+).split()
+
+
+def _run(args: argparse.Namespace) -> int:
+    from omm_axes.app.runs import PropaneRun, resume_propane, run_propane
+
+    if args.resume is not None:
+        defaults = vars(_parser().parse_args(["run"]))
+        changed = [name for name in _SETTING_OPTIONS if getattr(args, name) != defaults[name]]
+        if changed:
+            flags = ", ".join("--" + name.replace("_", "-") for name in changed)
+            raise ValueError(f"--resume takes the run's settings from its folder: drop {flags}")
+        result = resume_propane(args.resume, progress=_progress_printer(sys.stderr), notify=_notice)
+        return _report(result, result.folder)
+    if args.integrator == "verlet" and (args.form is not None or args.no_correction):
+        given = [("--form", args.form is not None), ("--no-correction", args.no_correction)]
+        flags = [flag for flag, used in given if used]
+        raise ValueError(
+            f"{' and '.join(flags)} apply to the principal-axis integrators, not to --integrator verlet: drop them"
+        )
+    if args.checkpoint_interval is not None and args.output is None:
+        raise ValueError("--checkpoint-interval saves into the output folder: give --output too")
     settings = PropaneRun(
         cells=args.cells,
         temperature=args.temperature,
@@ -128,15 +180,23 @@ def _run(args: argparse.Namespace) -> int:
         image_sum=args.image_sum,
         platform=args.platform,
         integrator=args.integrator,
-        form=args.form,
+        form=args.form or "lagrangian",
         correction=None if args.no_correction else "paper",
         timestep_fs=args.timestep,
         start_timestep_fs=args.start_timestep,
         steps=args.steps,
         report_interval=args.report_interval,
+        checkpoint_interval=args.checkpoint_interval,
     )
-    result = run_propane(settings, args.output, progress=_progress_printer(sys.stderr))
-    s, stats, found, paper = settings, result.statistics, result.diagnostics, result.extra["paper"]
+    result = run_propane(settings, args.output, progress=_progress_printer(sys.stderr), notify=_notice)
+    return _report(result, result.folder)
+
+
+def _report(result, folder: Path | None) -> int:
+    """Print the figures of a finished run; returns the exit status."""
+    from omm_axes.app.runs import OUTPUT_FILES
+
+    s, stats, found, paper = result.settings, result.statistics, result.diagnostics, result.extra["paper"]
     switch = "none" if s.switch_distance is None else f"{s.switch_distance} nm"
     integrator = "OpenMM VerletIntegrator + constraints" if s.integrator == "verlet" else f"{s.integrator} ({s.form})"
     lines = [
@@ -158,8 +218,8 @@ def _run(args: argparse.Namespace) -> int:
             f"  max |u_i.u_j - delta_ij| before correction  {found['max_constraint_deviation_before_correction']:.3e}",
         ]
     lines.append(f"  final temperature {result.extra['temperature_final']:.1f} K; {result.steps_per_s:.0f} steps/s")
-    if args.output is not None:
-        lines.append(f"  wrote {args.output}/: {', '.join(OUTPUT_FILES)}")
+    if folder is not None:
+        lines.append(f"  wrote {folder}/: {', '.join(OUTPUT_FILES)}")
     print("\n".join(lines))
     return 0
 
@@ -175,8 +235,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FloatingPointError, OSError, RuntimeError) as error:
         print(f"omm-axes {args.command}: error: {error}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"omm-axes {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as stop:
+        print(f"omm-axes {args.command}: interrupted" + (f"; {stop}" if str(stop) else ""), file=sys.stderr)
         return 130
 
 

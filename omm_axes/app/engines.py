@@ -1,7 +1,8 @@
 """Run engines: one NVE run of a model, stepped and observed the same way whatever integrates it.
 
 :class:`RunEngine` is the interface the runs drive (``step``, ``observe``, ``positions_velocities``,
-``diagnostics``, ``write_start``); there is one class per kind of run:
+``diagnostics``, ``write_start``, ``save_checkpoint``, ``load_checkpoint``); there is one class per kind of
+run:
 
 :class:`NumpyEngine`
     :class:`~omm_axes.core.dynamics.AxisDynamics` with the model's NumPy force backend.
@@ -14,11 +15,17 @@
 What an engine needs from the model is a :class:`RunModel`. Temperatures follow OpenMM's count of
 degrees of freedom (:func:`degrees_of_freedom`), the one ``StateDataReporter`` and
 ``AxisIntegrator.computeSystemTemperature`` use.
+
+Checkpoints are dictionaries of arrays (saved with :func:`numpy.savez`): OpenMM's own checkpoint of
+the Context for the OpenMM engines (the AxisIntegrator keeps its scheme's history in it), the fields
+of :class:`~omm_axes.core.checkpoint.DynamicsCheckpoint` for the NumPy engine. Loaded into an engine
+built with the same settings, the run continues bit-identically on the same platform (on CPU with
+one thread).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -26,6 +33,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from omm_axes.core.checkpoint import DynamicsCheckpoint, SchemeHistory
 from omm_axes.core.dynamics import AxisDynamics
 from omm_axes.core.rigidbody import RigidBody, RigidBodySet
 from omm_axes.forces import ForceBackend
@@ -38,6 +46,7 @@ __all__ = [
     "RunModel",
     "VerletEngine",
     "degrees_of_freedom",
+    "dynamics_checkpoint_arrays",
     "leapfrog_start",
 ]
 
@@ -105,6 +114,12 @@ class RunEngine(Protocol):
     def write_start(self, folder: Path) -> None:
         """topology.pdb, system.xml and state0.xml in ``folder``: the start, rerunnable with plain OpenMM."""
 
+    def save_checkpoint(self) -> dict[str, NDArray]:
+        """Everything needed to continue bit-identically, as arrays for :func:`numpy.savez`."""
+
+    def load_checkpoint(self, arrays: Mapping[str, NDArray]) -> None:
+        """Continue from :meth:`save_checkpoint` output of an engine built with the same settings."""
+
 
 def degrees_of_freedom(bodies: RigidBodySet, system=None) -> int:
     """Degrees of freedom as OpenMM counts them for the temperature.
@@ -170,6 +185,63 @@ def _axis_diagnostics(dynamics: AxisDynamics) -> dict[str, Any]:
     return {key: found[key] for key in keys}
 
 
+def dynamics_checkpoint_arrays(checkpoint: DynamicsCheckpoint) -> dict[str, NDArray]:
+    """A :class:`~omm_axes.core.checkpoint.DynamicsCheckpoint` as arrays for :func:`numpy.savez` (exact)."""
+    history = checkpoint.history
+    arrays = {
+        "time": np.float64(checkpoint.time),
+        "step_count": np.int64(checkpoint.step_count),
+        "state": np.asarray(checkpoint.state, dtype=np.float64),
+        "steps_taken": np.int64(history.steps_taken),
+        "start_derivatives": (
+            np.array(history.start_derivatives, dtype=np.float64) if history.start_derivatives else np.zeros((0, 0))
+        ),
+        "max_deviation": np.float64(checkpoint.max_deviation),
+        "max_deviation_before": np.float64(checkpoint.max_deviation_before),
+        "force_evaluations": np.int64(checkpoint.force_evaluations),
+        "method": np.str_(checkpoint.method),
+        "variant": np.str_("" if checkpoint.variant is None else checkpoint.variant),
+        "form": np.str_(checkpoint.form),
+        "timestep": np.float64(checkpoint.timestep),
+    }
+    if history.nordsieck is not None:
+        arrays["nordsieck"] = np.asarray(history.nordsieck, dtype=np.float64)
+    return arrays
+
+
+def _dynamics_checkpoint(arrays: Mapping[str, NDArray]) -> DynamicsCheckpoint:
+    """Inverse of :func:`dynamics_checkpoint_arrays`."""
+    history = SchemeHistory(
+        int(arrays["steps_taken"]),
+        tuple(np.array(row) for row in arrays["start_derivatives"]),
+        np.array(arrays["nordsieck"]) if "nordsieck" in arrays else None,
+    )
+    return DynamicsCheckpoint(
+        time=float(arrays["time"]),
+        step_count=int(arrays["step_count"]),
+        state=np.array(arrays["state"]),
+        history=history,
+        max_deviation=float(arrays["max_deviation"]),
+        max_deviation_before=float(arrays["max_deviation_before"]),
+        force_evaluations=int(arrays["force_evaluations"]),
+        method=str(arrays["method"]),
+        variant=str(arrays["variant"]) or None,
+        form=str(arrays["form"]),
+        timestep=float(arrays["timestep"]),
+    )
+
+
+def _save_context(simulation) -> dict[str, NDArray]:
+    return {"openmm_checkpoint": np.frombuffer(simulation.context.createCheckpoint(), dtype=np.uint8)}
+
+
+def _load_context(engine, arrays: Mapping[str, NDArray]) -> None:
+    context = engine.simulation.context
+    context.loadCheckpoint(np.asarray(arrays["openmm_checkpoint"], dtype=np.uint8).tobytes())
+    engine.step_count = context.getStepCount()
+    engine.time = context.getState().getTime()._value
+
+
 class NumpyEngine:
     """:class:`~omm_axes.core.dynamics.AxisDynamics` with the model's NumPy force backend (double precision).
 
@@ -233,6 +305,14 @@ class NumpyEngine:
     def write_start(self, folder: Path) -> None:
         _write_start(folder, self.model, self.timestep, *self.positions_velocities())
 
+    def save_checkpoint(self) -> dict[str, NDArray]:
+        return dynamics_checkpoint_arrays(self.dynamics.checkpoint())
+
+    def load_checkpoint(self, arrays: Mapping[str, NDArray]) -> None:
+        self.dynamics.restore(_dynamics_checkpoint(arrays))
+        self.step_count = self.dynamics.step_count
+        self.time = self.dynamics.time
+
 
 class AxisIntegratorEngine:
     """:class:`~omm_axes.openmm.integrator.AxisIntegrator` in a ``Simulation`` on an OpenMM platform.
@@ -295,6 +375,12 @@ class AxisIntegratorEngine:
 
     def write_start(self, folder: Path) -> None:
         _write_start(folder, self.model, self.timestep, *self.positions_velocities())
+
+    def save_checkpoint(self) -> dict[str, NDArray]:
+        return _save_context(self.simulation)
+
+    def load_checkpoint(self, arrays: Mapping[str, NDArray]) -> None:
+        _load_context(self, arrays)
 
 
 class VerletEngine:
@@ -386,3 +472,10 @@ class VerletEngine:
 
     def write_start(self, folder: Path) -> None:
         _write_start(folder, self.model, self.timestep, *self.positions_velocities())
+
+    def save_checkpoint(self) -> dict[str, NDArray]:
+        return {**_save_context(self.simulation), "max_angle_error": np.float64(self.max_angle_error)}
+
+    def load_checkpoint(self, arrays: Mapping[str, NDArray]) -> None:
+        _load_context(self, arrays)
+        self.max_angle_error = float(arrays["max_angle_error"])

@@ -7,8 +7,10 @@ prints. :func:`make_engine` picks the engine of a run from its settings
 OpenMM platform, and ``integrator="verlet"`` is OpenMM's ``VerletIntegrator`` with the molecules'
 constraints, so that both sides of a comparison are one option apart.
 
-The output folder is written under a temporary name and renamed when the run is complete, so
-a folder with the final name is never half-written.
+The output folder is written under a unique temporary name beside it and renamed when the run
+is complete (:mod:`omm_axes.app.output`), so a folder with the final name is never half-written.
+With ``checkpoint_interval`` the run saves a checkpoint every so many steps into that folder, and
+:func:`resume_propane` continues it after a crash or a kill.
 """
 
 from __future__ import annotations
@@ -18,7 +20,6 @@ import csv
 import json
 import os
 import platform as python_platform
-import shutil
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -38,6 +39,8 @@ from omm_axes.app.engines import (
     VerletEngine,
     leapfrog_start,
 )
+from omm_axes.app.output import LOCK_FILE, OutputFolder
+from omm_axes.app.trajectory import TrajectoryWriter
 from omm_axes.core.schemes import METHODS
 from omm_axes.models.propane import (
     DEFAULT_TEMPERATURE,
@@ -49,6 +52,7 @@ from omm_axes.models.propane import (
 from omm_axes.units import FEMTOSECOND
 
 __all__ = [
+    "CHECKPOINT_FILE",
     "DEFAULT_START_TIMESTEP_FS",
     "ENERGY_COLUMNS",
     "INTEGRATORS",
@@ -61,6 +65,7 @@ __all__ = [
     "make_engine",
     "paper_figures",
     "propane_model",
+    "resume_propane",
     "run_propane",
 ]
 
@@ -81,6 +86,10 @@ ENERGY_COLUMNS = (
 )
 #: Files of an output folder.
 OUTPUT_FILES = ("topology.pdb", "trajectory.dcd", "energies.csv", "system.xml", "state0.xml", "summary.json")
+#: The last checkpoint of an in-progress folder (engine state and how far the files had got).
+CHECKPOINT_FILE = "checkpoint.npz"
+#: Files of an in-progress folder that a complete one does not keep.
+INTERNAL_FILES = (LOCK_FILE, CHECKPOINT_FILE, CHECKPOINT_FILE + ".tmp")
 
 
 def energy_statistics(times: NDArray, energies: NDArray) -> dict[str, float]:
@@ -121,6 +130,9 @@ class PropaneRun:
         value here is refused.
     outer_bond_length : float or None
         Unequal bonds (nm): OpenMM then uses CCMA instead of SETTLE.
+    checkpoint_interval : int or None
+        Steps between checkpoints of a run with an output folder (a multiple of
+        ``report_interval``); None: none.
     """
 
     cells: int = 2
@@ -140,6 +152,7 @@ class PropaneRun:
     constraint_tolerance: float = 1e-10
     steps: int = 1000
     report_interval: int = 10
+    checkpoint_interval: int | None = None
 
     def validate(self) -> None:
         """One-line ValueErrors for settings that cannot run, before anything is built."""
@@ -147,6 +160,21 @@ class PropaneRun:
             raise ValueError(f"--steps must be at least 1, got {self.steps}")
         if self.report_interval < 1:
             raise ValueError(f"--report-interval must be at least 1, got {self.report_interval}")
+        if self.checkpoint_interval is not None and (
+            self.checkpoint_interval < 1 or self.checkpoint_interval % self.report_interval
+        ):
+            raise ValueError(
+                f"--checkpoint-interval {self.checkpoint_interval} must be a positive multiple of "
+                f"--report-interval {self.report_interval}"
+            )
+        if self.integrator == "verlet":
+            given = [("--form", self.form != "lagrangian"), ("--no-correction", self.correction != "paper")]
+            flags = [flag for flag, changed in given if changed]
+            if flags:
+                raise ValueError(
+                    f"{' and '.join(flags)} apply to the principal-axis integrators, not to --integrator verlet: "
+                    "drop them"
+                )
         if self.integrator not in INTEGRATORS:
             raise ValueError(
                 f"--integrator: unknown integrator {self.integrator!r}; choose one of: {', '.join(INTEGRATORS)}"
@@ -264,6 +292,8 @@ class RunResult:
     wall_time_s: float
     steps_per_s: float
     extra: dict[str, Any] = field(default_factory=dict)
+    #: Where the output folder went (``None`` without one).
+    folder: Path | None = None
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary: settings, versions, figures and diagnostics."""
@@ -288,48 +318,8 @@ class RunResult:
         }
 
 
-class _Output:
-    """An output folder written under a temporary name and renamed when complete."""
-
-    def __init__(self, folder: Path | None):
-        self.folder = folder
-        self.partial = None if folder is None else folder.with_name(folder.name + ".partial")
-        if folder is None:
-            return
-        if folder.exists() and any(folder.iterdir()):
-            raise ValueError(f"output folder {folder} exists and is not empty; choose another or remove it")
-        try:
-            if self.partial.exists():
-                shutil.rmtree(self.partial)
-            self.partial.mkdir(parents=True)
-        except OSError as error:
-            raise ValueError(f"cannot create output folder {folder}: {error.strerror or error}") from None
-
-    def path(self, name: str) -> Path:
-        return self.partial / name
-
-    def finish(self) -> None:
-        if self.folder is not None:
-            if self.folder.exists():
-                self.folder.rmdir()
-            os.replace(self.partial, self.folder)
-
-    def abandon(self) -> None:
-        if self.partial is not None and self.partial.exists():
-            shutil.rmtree(self.partial, ignore_errors=True)
-
-
-def run_propane(
-    settings: PropaneRun,
-    output: Path | str | None = None,
-    progress: Callable[[int, int], None] | None = None,
-) -> RunResult:
-    """Build the propane box of ``settings``, run it NVE and measure it; optionally write ``output``.
-
-    The energy is sampled every ``report_interval`` steps (on the NumPy backend at one extra
-    force evaluation each); the wall time, and so ``steps_per_s``, covers the whole loop,
-    sampling and output included.
-    """
+def _box(settings: PropaneRun) -> PropaneBox:
+    """The propane box of ``settings``, after checking that they can run (one-line ValueErrors)."""
     settings.validate()
     model = PropaneModel(number_density=settings.density, outer_bond_length=settings.outer_bond_length)
     box = build_propane(settings.cells, settings.temperature, seed=settings.seed, model=model)
@@ -340,45 +330,202 @@ def run_propane(
             f"--cutoff {settings.cutoff} nm exceeds half the box edge ({half_edge:.3f} nm) of this "
             f"{box.n_molecules}-molecule box; use a smaller --cutoff or more --cells{remedy}"
         )
-    folder = _Output(None if output is None else Path(output))
+    return box
+
+
+def run_propane(
+    settings: PropaneRun,
+    output: Path | str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    notify: Callable[[str], None] | None = None,
+) -> RunResult:
+    """Build the propane box of ``settings``, run it NVE and measure it; optionally write ``output``.
+
+    The energy is sampled every ``report_interval`` steps (on the NumPy backend at one extra
+    force evaluation each); the wall time, and so ``steps_per_s``, covers the whole loop,
+    sampling and output included.
+
+    Parameters
+    ----------
+    settings : PropaneRun
+    output : Path or str, optional
+        The output folder; it must not exist or be empty. The run writes into a new folder
+        ``<output>.partial-<random>`` beside it and renames that when complete; if ``output``
+        was taken by another run meanwhile, the results go to ``<output>.1`` (or the next
+        free number) and ``notify`` says so. :attr:`RunResult.folder` is where they went.
+    progress : callable, optional
+        ``(steps done, steps) -> None``, after each report.
+    notify : callable, optional
+        ``(line) -> None``: one-line notices (where a checkpointed run writes and how to resume
+        it; where the results went if not to ``output``).
+
+    Raises
+    ------
+    KeyboardInterrupt
+        On an interruption; with checkpoints, the in-progress folder is kept and the message
+        says how to resume it. On any other failure nothing this run created is left behind.
+    """
+    box = _box(settings)
+    if output is None:
+        return _run(settings, box, None, progress)
+    folder = OutputFolder(Path(output))
     try:
-        return _run(settings, box, folder, progress)
+        folder.lock(json.dumps({"settings": asdict(settings), "output": str(Path(output).absolute())}, indent=2))
+        if settings.checkpoint_interval is not None and notify is not None:
+            notify(f"writing into {folder.partial}; if stopped, continue with: omm-axes run --resume {folder.partial}")
+        return _run(settings, box, folder, progress, notify=notify)
+    except KeyboardInterrupt:
+        _keep_if_resumable(folder)
+        raise
     except BaseException:
         folder.abandon()
         raise
 
 
-def _run(settings: PropaneRun, box: PropaneBox, output: _Output, progress) -> RunResult:
-    engine = make_engine(settings, propane_model(box, settings))
-    with contextlib.ExitStack() as files:
-        dcd = writer = None
-        if output.folder is not None:
-            from openmm.app import DCDFile
+def resume_propane(
+    partial: Path | str,
+    progress: Callable[[int, int], None] | None = None,
+    notify: Callable[[str], None] | None = None,
+) -> RunResult:
+    """Continue a run with checkpoints from its in-progress folder, as if it had not stopped.
 
-            engine.write_start(output.partial)
-            dcd_stream = files.enter_context(open(output.path("trajectory.dcd"), "wb"))
-            dcd = DCDFile(dcd_stream, box.to_topology(), engine.timestep, 0, settings.report_interval)
-            writer = csv.DictWriter(
-                files.enter_context(open(output.path("energies.csv"), "w", newline="")), fieldnames=ENERGY_COLUMNS
+    ``partial`` is the folder ``<output>.partial-<random>`` that :func:`run_propane` named at the
+    start. The settings come from its ``run.json``, the state from its last ``checkpoint.npz``;
+    ``energies.csv`` and ``trajectory.dcd`` are cut back to the checkpoint and continued, and
+    the folder is renamed to the run's output when complete, with the files of an uninterrupted
+    run (on the Reference and numpy platforms bit-identical to one). The folder is never deleted.
+    """
+    partial = Path(partial)
+    settings_path, checkpoint_path = partial / LOCK_FILE, partial / CHECKPOINT_FILE
+    if not partial.is_dir():
+        raise ValueError(f"--resume {partial}: no such folder; give the folder that the run named at its start")
+    if not settings_path.is_file():
+        raise ValueError(
+            f"--resume {partial}: not an in-progress folder of omm-axes run (no {LOCK_FILE}); "
+            "give the folder that the run named at its start"
+        )
+    recorded = json.loads(settings_path.read_text())
+    folder = OutputFolder(Path(recorded["output"]), partial=partial)
+    folder.lock()
+    try:
+        if not checkpoint_path.is_file():
+            raise ValueError(
+                f"--resume {partial}: the run stopped before its first checkpoint; "
+                "start it again and remove this folder"
             )
-            writer.writeheader()
-        rows = [engine.observe()]
-        if writer is not None:
-            writer.writerow(rows[0])
+        settings = PropaneRun(**recorded["settings"])
+        with np.load(checkpoint_path) as stored:
+            arrays = {key: stored[key] for key in stored.files}
+        return _run(settings, _box(settings), folder, progress, notify=notify, checkpoint=arrays)
+    finally:
+        folder.unlock()
+
+
+def _keep_if_resumable(folder: OutputFolder) -> None:
+    """After an interruption: keep a folder with a checkpoint (say how to resume), else remove what was made."""
+    if (folder.partial / CHECKPOINT_FILE).is_file():
+        folder.unlock()
+        raise KeyboardInterrupt(
+            f"the run is kept in {folder.partial}; continue it with: omm-axes run --resume {folder.partial}"
+        ) from None
+    folder.abandon()
+
+
+def _save_checkpoint(folder: OutputFolder, engine: RunEngine, run: dict[str, Any]) -> None:
+    """Write ``checkpoint.npz`` atomically: a temporary file, flushed to disk, then renamed over the old one."""
+    arrays = {f"engine_{key}": value for key, value in engine.save_checkpoint().items()}
+    arrays["run"] = np.str_(json.dumps(run))
+    temporary = folder.path(CHECKPOINT_FILE + ".tmp")
+    with open(temporary, "wb") as stream:
+        np.savez(stream, **arrays)
+        stream.flush()
+        os.fsync(stream.fileno())
+    os.replace(temporary, folder.path(CHECKPOINT_FILE))
+
+
+def _read_rows(path: Path, size: int) -> list[dict[str, float]]:
+    """The rows of energies.csv within its first ``size`` bytes (cutting the rest off the file)."""
+    if not path.is_file() or path.stat().st_size < size:
+        raise ValueError(f"{path} is shorter than at the checkpoint; the folder cannot be resumed")
+    with open(path, "r+", newline="") as stream:
+        stream.truncate(size)
+        rows = list(csv.DictReader(stream))
+    return [{key: (int(value) if key == "step" else float(value)) for key, value in row.items()} for row in rows]
+
+
+def _run(
+    settings: PropaneRun,
+    box: PropaneBox,
+    output: OutputFolder | None,
+    progress,
+    notify: Callable[[str], None] | None = None,
+    checkpoint: dict[str, NDArray] | None = None,
+) -> RunResult:
+    model = propane_model(box, settings)
+    engine = make_engine(settings, model)
+    resumed: list[int] = []
+    run_state: dict[str, Any] = {}
+    rows: list[dict[str, float]] = []
+    with contextlib.ExitStack() as files:
+        trajectory = writer = energies_stream = None
+        if checkpoint is not None:
+            run_state = json.loads(str(checkpoint["run"]))
+            engine.load_checkpoint({key[7:]: value for key, value in checkpoint.items() if key.startswith("engine_")})
+            if engine.step_count != run_state["step"]:
+                raise ValueError("the checkpoint's step count does not match its run record; the folder is damaged")
+            resumed = [*run_state["resumed"], engine.step_count]
+        if output is not None:
+            if checkpoint is None:
+                engine.write_start(output.partial)
+            trajectory = TrajectoryWriter(
+                output.path("trajectory.dcd"),
+                box.to_topology(),
+                engine.timestep,
+                settings.report_interval,
+                np.concatenate([body.masses for body in model.bodies]),
+                [body.n_sites for body in model.bodies],
+                box.box,
+                keep=None if checkpoint is None else (run_state["frames"], run_state["dcd_bytes"]),
+            )
+            files.callback(trajectory.close)
+            energies_path = output.path("energies.csv")
+            if checkpoint is not None:
+                rows = _read_rows(energies_path, run_state["csv_bytes"])
+            energies_stream = files.enter_context(open(energies_path, "a" if rows else "w", newline=""))
+            writer = csv.DictWriter(energies_stream, fieldnames=ENERGY_COLUMNS)
+            if checkpoint is None:
+                writer.writeheader()
+        if checkpoint is None:
+            rows = [engine.observe()]
+            if writer is not None:
+                writer.writerow(rows[0])
+                trajectory.write(engine.positions_velocities()[0])
+        first_step = engine.step_count
         start = time.perf_counter()
         stepping = 0.0  # time in the integrator alone, without sampling and output
+        interval = settings.checkpoint_interval
         while engine.step_count < settings.steps:
             begin = time.perf_counter()
             engine.step(min(settings.report_interval, settings.steps - engine.step_count))
             stepping += time.perf_counter() - begin
             rows.append(engine.observe())
-            if dcd is not None:
-                positions, _ = engine.positions_velocities()
-                dcd.writeModel(positions)  # nm; the box comes from the topology
+            if writer is not None:
                 writer.writerow(rows[-1])
+                trajectory.write(engine.positions_velocities()[0])
+                if interval is not None and engine.step_count % interval == 0 and engine.step_count < settings.steps:
+                    energies_stream.flush()
+                    run_state = {
+                        "step": engine.step_count,
+                        "frames": len(rows),
+                        "dcd_bytes": trajectory.size(),
+                        "csv_bytes": os.fstat(energies_stream.fileno()).st_size,
+                        "resumed": resumed,
+                    }
+                    _save_checkpoint(output, engine, run_state)
             if progress is not None:
                 progress(engine.step_count, settings.steps)
         wall = time.perf_counter() - start
+    done = settings.steps - first_step
     times = np.array([row["time_ps"] for row in rows])
     energies = {key: np.array([row[key] for row in rows]) for key in ENERGY_COLUMNS[2:]}
     diagnostics = engine.diagnostics()
@@ -392,16 +539,22 @@ def _run(settings: PropaneRun, box: PropaneBox, output: _Output, progress) -> Ru
         statistics=energy_statistics(times, energies["total"]),
         diagnostics=diagnostics,
         wall_time_s=wall,
-        steps_per_s=settings.steps / wall,
+        steps_per_s=done / wall if wall > 0 else float("nan"),
         extra={
             "platform": settings.platform,
             "precision": engine.precision,
             "temperature_final": float(energies["temperature"][-1]),
-            "stepping_steps_per_s": settings.steps / stepping,
+            "stepping_steps_per_s": done / stepping if stepping > 0 else float("nan"),
             "paper": paper_figures(settings, box.n_molecules),
+            **({"resumed_at_steps": resumed} if resumed else {}),
         },
     )
-    if output.folder is not None:
+    if output is not None:
         output.path("summary.json").write_text(json.dumps(result.summary(), indent=2, default=float))
-        output.finish()
+        result.folder = output.finish(INTERNAL_FILES)
+        if result.folder != output.final and notify is not None:
+            if result.folder == output.partial:
+                notify(f"could not rename {output.partial} to {output.final}; the results are in {output.partial}")
+            else:
+                notify(f"{output.final} was taken by another run meanwhile; this run's results are in {result.folder}")
     return result

@@ -46,7 +46,7 @@ def test_openmm_run_writes_a_complete_output_folder(tmp_path, integrator):
     settings = PropaneRun(cells=2, steps=40, report_interval=10, platform="Reference", integrator=integrator)
     result = run_propane(settings, folder)
     assert sorted(p.name for p in folder.iterdir()) == sorted(OUTPUT_FILES)
-    assert not (tmp_path / "run.partial").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no temporary folder left
     rows = np.genfromtxt(folder / "energies.csv", delimiter=",", names=True)
     assert rows.dtype.names == ENERGY_COLUMNS
     np.testing.assert_array_equal(rows["step"], [0, 10, 20, 30, 40])
@@ -57,7 +57,7 @@ def test_openmm_run_writes_a_complete_output_folder(tmp_path, integrator):
     # OpenMM's 6N, the System having no CMMotionRemover.
     assert rows["temperature"][0] == pytest.approx(300.0 * (6 * 16 - 3) / (6 * 16), rel=1e-6)
     trajectory = mdtraj.load(str(folder / "trajectory.dcd"), top=str(folder / "topology.pdb"))
-    assert trajectory.n_frames == 4 and trajectory.n_residues == 16
+    assert trajectory.n_frames == 5 and trajectory.n_residues == 16  # frame 0 is the start
     summary = json.loads((folder / "summary.json").read_text())
     assert summary["platform"] == "Reference" and summary["precision"] == "double"
     assert summary["versions"]["openmm"] == openmm.__version__
@@ -89,7 +89,7 @@ def test_openmm_run_writes_a_complete_output_folder(tmp_path, integrator):
 def test_bad_settings_fail_before_anything_is_written(tmp_path, settings, message):
     with pytest.raises(ValueError, match=message):
         run_propane(PropaneRun(**settings), tmp_path / "out")
-    assert not (tmp_path / "out").exists() and not (tmp_path / "out.partial").exists()
+    assert list(tmp_path.iterdir()) == []
 
 
 def _openmm_rerun(folder, integrator, steps, interval):

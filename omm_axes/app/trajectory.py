@@ -1,0 +1,112 @@
+"""The trajectory of a run: a DCD file of whole molecules wrapped into the periodic box.
+
+Frame k holds the positions at step k * report_interval (frame 0 is the start, so the DCD has as
+many frames as energies.csv has rows), the last frame the final step. Each molecule is shifted by
+whole box vectors so that its centre of mass lies in the box [0, L) and the molecule stays whole,
+as ``DCDReporter(enforcePeriodicBox=True)`` does: coordinates stay of the size of the box, and the
+float32 of the DCD keeps bond lengths to its precision however far the molecules travel.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["TrajectoryWriter", "wrap_molecules"]
+
+
+def wrap_molecules(
+    positions: NDArray[np.float64], site_masses: NDArray[np.float64], molecule_sizes: list[int], box: NDArray
+) -> NDArray[np.float64]:
+    """Shift each molecule by whole box edges so that its centre of mass lies in [0, L); molecules stay whole.
+
+    Parameters
+    ----------
+    positions : ndarray, shape=(n_sites, 3), dtype=float64
+        Site positions (nm), molecules' sites consecutive, in the order of ``molecule_sizes``.
+    site_masses : ndarray, shape=(n_sites,)
+        amu.
+    molecule_sizes : list of int
+        Sites per molecule.
+    box : ndarray, shape=(3,)
+        Edges of the rectangular box (nm).
+
+    Returns
+    -------
+    ndarray, shape=(n_sites, 3), dtype=float64
+    """
+    positions = np.asarray(positions, dtype=float)
+    box = np.asarray(box, dtype=float)
+    molecule = np.repeat(np.arange(len(molecule_sizes)), molecule_sizes)
+    mass = np.bincount(molecule, weights=site_masses)
+    centers = np.stack([np.bincount(molecule, weights=site_masses * positions[:, d]) for d in range(3)], axis=1)
+    centers /= mass[:, None]
+    shifts = np.floor(centers / box) * box
+    return positions - shifts[molecule]
+
+
+class TrajectoryWriter:
+    """A DCD file of wrapped frames, new or continued after ``frames`` frames.
+
+    Parameters
+    ----------
+    path : Path
+    topology : openmm.app.Topology
+        With the periodic box.
+    timestep : float
+        ps.
+    interval : int
+        Steps between frames.
+    site_masses, molecule_sizes, box
+        As for :func:`wrap_molecules`.
+    keep : tuple of (int, int), optional
+        Continue an existing file: ``(frames, size)``, the frames and bytes to keep (the rest,
+        written after a checkpoint, is cut off).
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        topology,
+        timestep: float,
+        interval: int,
+        site_masses: NDArray[np.float64],
+        molecule_sizes: list[int],
+        box: NDArray,
+        keep: tuple[int, int] | None = None,
+    ):
+        from openmm.app import DCDFile
+
+        self._wrap = (np.asarray(site_masses, dtype=float), list(molecule_sizes), np.asarray(box, dtype=float))
+        if keep is None:
+            self.stream = open(path, "wb")  # noqa: SIM115 - closed by close()
+            self.dcd = DCDFile(self.stream, topology, timestep, 0, interval)
+            return
+        frames, size = keep
+        if not path.is_file() or path.stat().st_size < size:
+            raise ValueError(f"{path} is shorter than at the checkpoint; the folder cannot be resumed")
+        self.stream = open(path, "r+b")  # noqa: SIM115
+        self.stream.truncate(size)
+        # The header's frame count and last step, as DCDFile writes them (offsets 8 and 20).
+        self.stream.seek(8)
+        self.stream.write(struct.pack("<i", frames))
+        self.stream.seek(20)
+        self.stream.write(struct.pack("<i", max(frames - 1, 0) * interval))
+        self.stream.flush()
+        self.dcd = DCDFile(self.stream, topology, timestep, 0, interval, append=True)
+
+    def write(self, positions: NDArray[np.float64]) -> None:
+        """Append one frame (site positions, nm, unwrapped)."""
+        self.dcd.writeModel(wrap_molecules(positions, *self._wrap))  # nm; the box comes from the topology
+
+    def size(self) -> int:
+        """Bytes written so far, all flushed."""
+        self.stream.flush()
+        return os.fstat(self.stream.fileno()).st_size
+
+    def close(self) -> None:
+        self.stream.close()
