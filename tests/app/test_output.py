@@ -127,3 +127,20 @@ def test_an_empty_folder_under_a_read_only_parent_is_refused_by_name(tmp_path, c
 def test_check_output_creates_nothing(tmp_path):
     check_output(tmp_path / "a" / "b" / "run")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failed_final_rename_keeps_the_results_and_names_them(tmp_path, monkeypatch):
+    import errno
+
+    import omm_axes.app.output as output
+
+    def busy(source, target):
+        raise OSError(errno.EBUSY, "Device or resource busy")
+
+    monkeypatch.setattr(output.os, "rename", busy)
+    notices = []
+    result = run_propane(PropaneRun(**TINY), tmp_path / "run", notify=notices.append)
+    monkeypatch.undo()
+    assert result.folder.name.startswith("run.partial-")
+    assert sorted(p.name for p in result.folder.iterdir()) == sorted(OUTPUT_FILES)
+    assert notices == [f"could not rename {result.folder} to {tmp_path / 'run'}; the results are in {result.folder}"]
