@@ -22,7 +22,7 @@ from omm_axes.core import equations as eq
 from omm_axes.core.checkpoint import DynamicsCheckpoint, HistoryLayout
 from omm_axes.core.forms import FORMS, PositionCorrection
 from omm_axes.core.rigidbody import RigidBody, RigidBodySet
-from omm_axes.core.schemes import Scheme, make_method
+from omm_axes.core.schemes import Scheme, make_method, system_arguments
 from omm_axes.core.settings import DynamicsSettings, validate_settings
 from omm_axes.core.vectors import cross, row_dots
 from omm_axes.forces import ForceBackend, as_force_backend
@@ -115,11 +115,14 @@ class AxisDynamics:
     forces : ForceBackend, callable or None
         Site positions (n_sites, 3) nm -> (energy kJ/mol, forces (n_sites, 3) kJ/mol/nm).
         None means no forces (free bodies).
-    method : {"paper", "rk5", "rk4"}
+    method : {"paper", "rk5", "rk4", "splitting"}
         ``"paper"``: ``start_steps`` RK5 steps of ``start_timestep``, then a seventh-order
         predictor-corrector at ``timestep``: Gear's for the second-order Lagrangian equations
         (one force evaluation per step), Adams' for the first-order Hamiltonian form (see
         :mod:`omm_axes.core.schemes`; ``method_options={"variant": "adams"}`` picks it for either).
+        ``"splitting"``: the symplectic, time-reversible second-order splitting with exact
+        principal-axis rotor flows (:mod:`omm_axes.core.splitting`), one force evaluation per
+        step and stable at much longer steps; Lagrangian form only.
     timestep : float or Quantity
         Step h (ps); default 2.1 fs as in the paper.
     start_timestep : float or Quantity
@@ -172,9 +175,7 @@ class AxisDynamics:
             method_options,
         )
         self.form = FORMS[form](body_set, backend)
-        self._method_settings = self.settings.scheme_arguments()
-        if self.settings.variant == "gear":
-            self._method_settings["layout"] = self.form.second_order_layout
+        self._method_settings = self._scheme_arguments()
         self._method: Scheme = make_method(**self._method_settings)
         self.bodies = body_set
         self.forces = backend
@@ -196,6 +197,12 @@ class AxisDynamics:
         self._potential_cache: tuple[int, float] | None = None
         self._corrected_deviation: float | None = None
         self._version = 0
+
+    def _scheme_arguments(self) -> dict[str, Any]:
+        """Arguments of ``make_method`` for the settings, with what the scheme takes from the form."""
+        arguments = self.settings.scheme_arguments()
+        arguments.update(system_arguments(self.settings.method, self.form, **self.settings.method_options))
+        return arguments
 
     # -- state ---------------------------------------------------------------------------
 
@@ -447,9 +454,7 @@ class AxisDynamics:
         if h == s.timestep and h0 == s.start_timestep:
             return
         self.settings = validate_settings(s.method, s.form, s.correction, h, h0, s.start_steps, s.method_options)
-        self._method_settings = self.settings.scheme_arguments()
-        if self.settings.variant == "gear":
-            self._method_settings["layout"] = self.form.second_order_layout
+        self._method_settings = self._scheme_arguments()
         self._method = make_method(**self._method_settings)
 
     # -- observables ---------------------------------------------------------------------

@@ -291,6 +291,11 @@ def scheme_options(method: str, form: str, method_options: dict[str, Any] | None
     form's (R, P, u, p) takes the Adams variant.
     """
     options = dict(method_options or {})
+    if method == "splitting" and not FORMS[form].second_order:
+        raise ValueError(
+            f"the splitting scheme integrates the Lagrangian state (R, R-dot, u, u-dot) with its own angular "
+            f"momenta, not the {form} form: use form='lagrangian' (or method='paper' for the {form} form)"
+        )
     if method == "paper":
         second_order = FORMS[form].second_order
         options.setdefault("variant", "gear" if second_order else "adams")

@@ -252,9 +252,11 @@ def test_state_round_trip_continues_bit_identically(variant, saved_at):
 
 
 def test_registry_and_errors():
-    assert set(METHODS) == {"paper", "rk5", "rk4"}
-    with pytest.raises(ValueError, match="unknown method 'rk7'; choose one of: paper, rk5, rk4"):
+    assert set(METHODS) == {"paper", "rk5", "rk4", "splitting"}
+    with pytest.raises(ValueError, match="unknown method 'rk7'; choose one of: paper, rk5, rk4, splitting"):
         make_method("rk7", 0.001)
+    with pytest.raises(ValueError, match="build it with system=<Lagrangian form>"):
+        make_method("splitting", 0.001)
     with pytest.raises(ValueError, match="start_steps must be at least 5 to fill the order-7 history, got 3"):
         make_method("paper", 0.002, start_timestep=0.0005, start_steps=3)
     with pytest.raises(ValueError, match="start_steps must be at least 6"):

@@ -15,6 +15,12 @@ Schemes
 ``rk5``
     Butcher's six-stage fifth-order Runge-Kutta (Butcher 1964; Hairer, Norsett & Wanner,
     *Solving ODEs I*, sec. II.5), 6 evaluations per step.
+``splitting``
+    Symplectic, time-reversible second-order splitting in axis coordinates with exact
+    principal-axis rotor flows, one evaluation per step (:mod:`omm_axes.core.splitting`); it
+    integrates the Lagrangian form's bodies with their generalized forces, which it takes from
+    the form (:func:`system_arguments`), and keeps the forces and body angular momenta as its
+    one history row.
 ``paper``
     The paper's scheme: ``start_steps`` (7) RK5 steps of ``start_timestep`` (0.52 fs), then a
     seventh-order predictor-corrector at ``timestep`` (2.1 fs): Gear's, for second-order
@@ -24,8 +30,9 @@ Schemes
 The predictor-correctors carry their history in Nordsieck form; why these forms, their
 coefficients and their stability are described in :mod:`~omm_axes.core.schemes.predictor_corrector`.
 
-Every scheme satisfies the :class:`Scheme` protocol; :data:`METHODS` builds them by name, and
-:func:`history_layout` says how much history one would keep without building it.
+Every scheme satisfies the :class:`Scheme` protocol; :data:`METHODS` builds them by name,
+:func:`history_layout` says how much history one would keep without building it, and
+:func:`system_arguments` what a scheme takes from the dynamics' form when it is built.
 """
 
 from __future__ import annotations
@@ -46,6 +53,7 @@ from omm_axes.core.schemes.predictor_corrector import (
 )
 from omm_axes.core.schemes.protocol import Derivative, Scheme
 from omm_axes.core.schemes.runge_kutta import RK4, RK5, ButcherTableau, RungeKutta
+from omm_axes.core.schemes.splitting import SplittingScheme, SplittingSystem
 
 __all__ = [
     "GEAR_SECOND_ORDER",
@@ -62,11 +70,14 @@ __all__ = [
     "RungeKutta",
     "Scheme",
     "SecondOrderLayout",
+    "SplittingScheme",
+    "SplittingSystem",
     "adams_nordsieck_vector",
     "history_layout",
     "make_method",
     "predict_in_place",
     "stormer_nordsieck_vector",
+    "system_arguments",
 ]
 
 
@@ -88,6 +99,10 @@ class MethodFactory(Protocol):
         """Its history layout, from the same arguments, without building it."""
         ...
 
+    def system_arguments(self, system: Any, **options: Any) -> dict[str, Any]:
+        """Keyword arguments the scheme takes from the dynamics' form ``system``, given its options."""
+        ...
+
 
 class _RungeKuttaMethod:
     """A Runge-Kutta method of the registry; it takes no options and ignores the paper scheme's."""
@@ -100,6 +115,9 @@ class _RungeKuttaMethod:
 
     def history_layout(self, timestep: float, **_: Any) -> HistoryLayout:
         return RungeKutta.layout_for()
+
+    def system_arguments(self, system: Any, **_: Any) -> dict[str, Any]:
+        return {}
 
 
 def _variant(variant: str) -> type[GearPredictorCorrector] | type[AdamsPredictorCorrector]:
@@ -126,6 +144,31 @@ class _PaperMethod:
         given = arguments.arguments
         return scheme.layout_for(given["start_steps"], given["order"], given["corrector_iterations"])
 
+    def system_arguments(self, system: Any, variant: str = "gear", **_: Any) -> dict[str, Any]:
+        """Gear's scheme takes the form's (q, v) layout."""
+        return {"layout": system.second_order_layout} if variant == "gear" else {}
+
+
+class _SplittingMethod:
+    """The splitting scheme: it takes the form (bodies, generalized forces), ignores the paper scheme's options."""
+
+    def __call__(self, timestep: float, system: SplittingSystem | None = None, **options: Any) -> SplittingScheme:
+        unknown = set(options) - {"start_timestep", "start_steps"}
+        if unknown:
+            raise TypeError(f"the splitting scheme takes no options, got {', '.join(sorted(unknown))}")
+        if system is None:
+            raise ValueError("the splitting scheme integrates a form's bodies: build it with system=<Lagrangian form>")
+        return SplittingScheme(timestep, system)
+
+    def history_layout(self, timestep: float, **options: Any) -> HistoryLayout:
+        unknown = set(options) - {"start_timestep", "start_steps", "system"}
+        if unknown:
+            raise TypeError(f"the splitting scheme takes no options, got {', '.join(sorted(unknown))}")
+        return SplittingScheme.layout_for()
+
+    def system_arguments(self, system: Any, **_: Any) -> dict[str, Any]:
+        return {"system": system}
+
 
 #: Factories by name: ``METHODS[name](timestep, start_timestep=..., start_steps=...)`` builds a
 #: scheme, ``METHODS[name].history_layout(...)`` (same arguments) tells its history layout.
@@ -133,6 +176,7 @@ METHODS: dict[str, MethodFactory] = {
     "paper": _PaperMethod(),
     "rk5": _RungeKuttaMethod(RK5),
     "rk4": _RungeKuttaMethod(RK4),
+    "splitting": _SplittingMethod(),
 }
 
 
@@ -153,3 +197,8 @@ def history_layout(name: str, timestep: float, **options: Any) -> HistoryLayout:
     Raises as ``make_method`` would on an unknown name, variant, option or a bad value.
     """
     return _factory(name).history_layout(timestep, **options)
+
+
+def system_arguments(name: str, system: Any, **options: Any) -> dict[str, Any]:
+    """What ``make_method(name, ...)`` takes from the form ``system`` (Gear's layout, the splitting's forces)."""
+    return _factory(name).system_arguments(system, **options)

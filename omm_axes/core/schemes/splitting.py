@@ -1,0 +1,164 @@
+"""The splitting integrator of :mod:`omm_axes.core.splitting` as a :class:`~omm_axes.core.schemes.Scheme`.
+
+The scheme advances the Lagrangian state y = (R, R-dot, u, u-dot) but integrates its own
+variables: R, P = m R-dot, the axes and the body-frame angular momenta L_k, with the
+generalized forces at (R, U) kept from the end of the last step. Between steps its state is
+a function of the stored y and one history row, so that a run continues bit-identically:
+
+* R, R-dot and the axes are read from the corrected y handed to :meth:`SplittingScheme.accept`
+  (P = m R-dot);
+* the row, like y in its layout, holds F_R where R sits, the angular momenta where R-dot
+  sits, F_k where the axes sit, and zeros where u-dot sits; only the dynamical rows of F_k
+  are non-zero, so the row survives :meth:`~omm_axes.core.forms.Form.compact`.
+
+The u-dot of y is an output (u_k-dot = omega x u_k with omega_j = L_j / I_j); it is read only
+when the scheme starts without a history (its first step, after a change of state), which
+costs one extra force evaluation. The section-4 correction removes only round-off from the
+axes, but for a linear body it rebuilds the completion axes u_2, u_3 (as does a restore from a
+checkpoint, which keeps only u_1): the row holds a linear body's angular momentum in the space
+frame, L = sum_j L_j u_j, and each step takes its body components L_j = u_j.L in a frame
+completed from u_1 alone. The other bodies' rows hold L_k.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from omm_axes.core import splitting as sp
+from omm_axes.core.checkpoint import HistoryLayout, SchemeHistory
+from omm_axes.core.correction import complete_axes
+from omm_axes.core.rigidbody import RigidBodySet
+from omm_axes.core.schemes.protocol import Derivative
+
+__all__ = ["SplittingScheme", "SplittingSystem"]
+
+
+class SplittingSystem(Protocol):
+    """What the splitting scheme needs of a form: its bodies, forces at (R, U), and y's layout."""
+
+    bodies: RigidBodySet
+
+    def generalized_forces(self, centers: NDArray, axes: NDArray) -> tuple[NDArray, NDArray]:
+        """(F_R (n, 3) kJ/mol/nm, F_k (n, 3, 3) kJ/mol) at (R, U): one force evaluation."""
+        ...
+
+    def unpack(self, y: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """Views of (R, R-dot, U, U-dot) into ``y``."""
+        ...
+
+    @staticmethod
+    def pack(*parts: NDArray) -> NDArray:
+        """The state vector of (R, R-dot, U, U-dot)."""
+        ...
+
+
+class SplittingScheme:
+    """Symplectic, time-reversible second-order splitting, one force evaluation per step.
+
+    Parameters
+    ----------
+    timestep : float
+        Step h (ps).
+    system : SplittingSystem
+        The Lagrangian form of the dynamics (bodies, generalized forces, layout of y).
+    """
+
+    name = "splitting"
+    variant: str | None = None
+
+    def __init__(self, timestep: float, system: SplittingSystem):
+        self.timestep = float(timestep)
+        self.system = system
+        self.bodies = system.bodies
+        self._linear = system.bodies.n_axes == 1
+        self._row: NDArray[np.float64] | None = None  # (F_R, L_k, F_k, 0) at the start of the next step
+        self._raw: sp.SplittingState | None = None  # the uncorrected end of the step just advanced
+        self._steps_taken = 0
+
+    @classmethod
+    def layout_for(cls) -> HistoryLayout:
+        """One row like the state y: (F_R, L_k, F_k, 0)."""
+        return HistoryLayout(1, "state")
+
+    @property
+    def history_layout(self) -> HistoryLayout:
+        """One state-like row."""
+        return self.layout_for()
+
+    @property
+    def next_timestep(self) -> float:
+        """Size of the step the next ``advance`` will take (ps)."""
+        return self.timestep
+
+    def _state(self, y: NDArray) -> sp.SplittingState:
+        """The state at y: from y and the history row, or from y alone (one force evaluation) without one.
+
+        A linear body's frame is rebuilt from u_1 alone, so that the step does not depend on
+        the completion axes y happens to carry.
+        """
+        centers, center_velocities, axes, axes_velocity = self.system.unpack(y)
+        linear = self._linear
+        if linear.any():
+            frames = np.zeros((int(linear.sum()), 3, 3))
+            frames[:, 0] = axes[linear, 0]
+            complete_axes(frames, np.ones(len(frames), dtype=int), in_place=True)
+            axes = axes.copy()
+            axes[linear] = frames
+        if self._row is None:
+            return sp.initial_state(
+                self.bodies, centers, center_velocities, axes, axes_velocity, self.system.generalized_forces
+            )
+        center_forces, angular, axis_forces, _ = self.system.unpack(self._row)
+        if linear.any():
+            angular = angular.copy()
+            angular[linear] = np.einsum("bjd,bd->bj", axes[linear], angular[linear])
+            angular[linear, 0] = 0.0
+        momenta = center_velocities * self.bodies.masses[:, None]
+        return sp.SplittingState(centers, momenta, axes, angular, center_forces, axis_forces)
+
+    def advance(self, derivative: Derivative, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        """y one step ahead (u-dot from the new L_k); ``derivative`` is not used, the system's forces are."""
+        raw = sp.splitting_step(self._state(y), self.system.generalized_forces, self.bodies, self.timestep)
+        self._raw = raw
+        center_velocities, axes_velocity = sp.state_velocities(raw, self.bodies)
+        return self.system.pack(raw.centers, center_velocities, raw.axes, axes_velocity)
+
+    def accept(self, y: NDArray[np.float64]) -> None:
+        """Keep the step's forces and angular momenta (in the space frame for linear bodies) as the history row."""
+        if self._raw is None:
+            raise RuntimeError("accept() follows advance(): there is no step to accept")
+        raw, self._raw = self._raw, None
+        angular = raw.body_angular_momenta
+        if self._linear.any():
+            angular = angular.copy()
+            angular[self._linear] = sp.space_angular_momenta(raw.axes[self._linear], angular[self._linear])
+        self._row = self.system.pack(raw.center_forces, angular, raw.axis_forces, np.zeros_like(raw.axis_forces))
+        self._steps_taken += 1
+
+    def get_history(self, copy: bool = True) -> SchemeHistory:
+        """The row (F_R, L_k, F_k, 0), packed like y, once a step has been accepted; else no rows."""
+        if self._row is None:
+            return SchemeHistory(self._steps_taken)
+        return SchemeHistory(self._steps_taken, (self._row.copy() if copy else self._row,), None)
+
+    def set_history(self, history: SchemeHistory) -> None:
+        """Continue from :meth:`get_history` output; R, R-dot and the axes come from the next ``advance``'s y."""
+        if history.nordsieck is not None or len(history.start_derivatives) > 1:
+            raise ValueError(
+                f"a splitting scheme keeps one history row, got {len(history.rows)}: "
+                "restore it into a dynamics with the method it was made with"
+            )
+        rows = history.start_derivatives
+        self._row = np.array(rows[0], dtype=float) if rows else None
+        self._raw = None
+        self._steps_taken = int(history.steps_taken)
+
+
+def make_splitting(timestep: float, system: SplittingSystem | None = None, **_: Any) -> SplittingScheme:
+    """Build a :class:`SplittingScheme`; ``system`` is the Lagrangian form (required)."""
+    if system is None:
+        raise ValueError("the splitting scheme needs the form's forces: build it with system=<Lagrangian form>")
+    return SplittingScheme(timestep, system)
