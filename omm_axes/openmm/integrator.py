@@ -138,9 +138,12 @@ class AxisIntegrator(openmm.CustomIntegrator):
     ----------
     timestep : float or Quantity
         Step size h (ps, or a time quantity), as for ``VerletIntegrator``.
-    method : {"paper", "rk5", "rk4"}
+    method : {"paper", "rk5", "rk4", "splitting"}
         ``"paper"``: RK5 start, then the seventh-order predictor-corrector (Gear's in the
         Lagrangian form, one force evaluation per step; see :mod:`omm_axes.core.schemes`).
+        ``"splitting"``: the symplectic, time-reversible second-order splitting with exact
+        rotor flows (:mod:`omm_axes.core.splitting`), one force evaluation per step, stable at
+        longer steps; Lagrangian form only.
     form : {"lagrangian", "hamiltonian"}
         Equations (3.11)-(3.14) or (3.17)-(3.21).
     correction : {"paper", "exact", None}

@@ -272,6 +272,7 @@ def test_after_a_failed_step_the_context_shows_the_stored_state_and_the_run_goes
         ({"form": "newton"}, "unknown form 'newton'"),
         ({"form": "hamiltonian", "method_options": {"variant": "gear"}}, "the hamiltonian form is first-order"),
         ({"method_options": {"order": 9}}, "order must be one of"),
+        ({"method": "splitting", "form": "hamiltonian"}, "use form='lagrangian'"),
     ],
 )
 def test_the_same_settings_check_as_the_dynamics(options, message):
@@ -282,12 +283,52 @@ def test_the_same_settings_check_as_the_dynamics(options, message):
         AxisDynamics([body], timestep=0.002, **options)
 
 
-@pytest.mark.parametrize("method, variant", [("paper", "gear"), ("paper", "adams"), ("rk4", None)])
+@pytest.mark.parametrize(
+    "method, variant", [("paper", "gear"), ("paper", "adams"), ("rk4", None), ("splitting", None)]
+)
 def test_storage_is_sized_from_the_settings(method, variant):
     """2 state slots, plus per history row 1 slot (positions, 3 per particle) or 2 (states, 6)."""
     options = {} if variant is None else {"method_options": {"variant": variant}}
     integrator = omm_axes.AxisIntegrator(0.002, method=method, **options)
     names = [integrator.getPerDofVariableName(k) for k in range(integrator.getNumPerDofVariables())]
     stores = [name for name in names if name.startswith("axes_store")]
-    rows = {"gear": 8, "adams": 8, None: 0}[variant]  # max(order + 1, start_steps) = max(8, 4 * 2)
+    rows = {"gear": 8, "adams": 8, None: 1 if method == "splitting" else 0}[variant]  # max(8, 4 * 2)
     assert len(stores) == 2 + {"gear": 1, "adams": 2, None: 2}[variant] * rows
+
+
+def test_splitting_runs_in_a_simulation(propane):
+    simulation = _simulation(propane, omm_axes.AxisIntegrator(4.2 * unit.femtoseconds, method="splitting"))
+    energies = []
+    for _ in range(4):
+        simulation.step(5)
+        state = simulation.context.getState(getEnergy=True)
+        total = state.getKineticEnergy() + state.getPotentialEnergy()
+        energies.append(total.value_in_unit(unit.kilojoule_per_mole))
+    dynamics = simulation.integrator.dynamics
+    assert dynamics.method == "splitting" and simulation.currentStep == 20
+    assert dynamics.diagnostics()["force_evaluations"] == 21
+    assert np.ptp(energies) < 2e-3 * abs(energies[0])
+    np.testing.assert_allclose(_bond_lengths(_positions(simulation)), _bond_lengths(propane[0].positions), atol=1e-12)
+
+
+@pytest.mark.parametrize("split", [1, 12])
+def test_splitting_continues_bit_identically_from_an_openmm_checkpoint(propane, split, tmp_path):
+    def integrator():
+        return omm_axes.AxisIntegrator(4.2 * unit.femtoseconds, method="splitting")
+
+    straight = _simulation(propane, integrator())
+    straight.step(split + 10)
+    first = _simulation(propane, integrator())
+    first.step(split)
+    path = tmp_path / "run.chk"
+    first.saveCheckpoint(str(path))
+    _, system, topology, _ = propane
+    resumed = Simulation(topology, system, integrator(), REFERENCE)
+    resumed.loadCheckpoint(str(path))
+    resumed.step(10)
+    assert resumed.currentStep == straight.currentStep
+    np.testing.assert_array_equal(_positions(resumed), _positions(straight))
+    np.testing.assert_array_equal(
+        resumed.context.getState(getVelocities=True).getVelocities(asNumpy=True)._value,
+        straight.context.getState(getVelocities=True).getVelocities(asNumpy=True)._value,
+    )
