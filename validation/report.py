@@ -63,6 +63,126 @@ def _run_parts(output: Path, quick: bool, reuse: bool) -> dict:
     return timings
 
 
+def _case(scan: dict, temperature: float, switch: float | None, image_sum: bool = False) -> dict | None:
+    return next(
+        (
+            c
+            for c in scan["series"]
+            if c["temperature"] == temperature and c["switch_distance"] == switch and c["image_sum"] == image_sum
+        ),
+        None,
+    )
+
+
+def _at(case: dict | None, dt: float) -> float | None:
+    if case is None or dt not in case["timesteps_fs"]:
+        return None
+    return case["energy_variation_percent"][case["timesteps_fs"].index(dt)]
+
+
+def _orders_below(case: dict | None, dt: float) -> list[float]:
+    return [o["order"] for o in (case or {}).get("orders", []) if o["order"] is not None and o["from_fs"] <= dt]
+
+
+def energy_scan_section(scan: dict) -> list[str]:
+    """The lines of the energy-scan section of report.md, from energy_conservation.json."""
+    from omm_axes_validation.energy_conservation import case_label
+
+    timesteps = sorted({t for c in scan["series"] for t in c["timesteps_fs"]}, reverse=True)
+    lines = [
+        "### What limits the energy conservation",
+        "",
+        "The paper scheme on 16 molecules for 2.1 ps (NumPy backend, double precision, energy sampled every"
+        " step) against the timestep: percentage energy variation, the measured order between successive"
+        " timesteps, log(v_1 / v_2) / log(dt_1 / dt_2), and the timestep at which the variation reaches the"
+        " paper's 1e-8 %, interpolated in log-log between the bracketing measured points (- where none bracket"
+        " it). Cutoff 0.9 nm with the minimum image, plain or switched from the distance given (S(x) = 1 - 10x^3"
+        " + 15x^4 - 6x^5, continuous to its second derivative), at 300 and 100 K; and at 300 K the long-range"
+        " case: all images within a cutoff of 1.8 nm, switched from 1.0 nm, where the pair forces are small."
+        + (" Quick form: 0.21 ps per run and fewer timesteps." if scan.get("quick") else ""),
+        "",
+        "![energy variation against timestep](energy_conservation.png)",
+        "",
+        "| T (K) | forces | " + " | ".join(f"{t} fs" for t in timesteps) + " | orders | dt at 1e-8 % (fs) |",
+        "|---|---|" + "---|" * len(timesteps) + "---|---|",
+    ]
+    for case in scan["series"]:
+        values = dict(zip(case["timesteps_fs"], case["energy_variation_percent"], strict=True))
+        orders = ", ".join("-" if o["order"] is None else f"{o['order']:.2f}" for o in case["orders"])
+        reached = case["paper_figure_timestep_fs"]
+        lines.append(
+            f"| {case['temperature']:.0f} | {case_label(case)} | "
+            + " | ".join(f"{values[t]:.2e}" if t in values else "" for t in timesteps)
+            + f" | {orders} | {'-' if reached is None else f'{reached:.2f}'} |"
+        )
+    stored = max(r["max_constraint_deviation"] for r in scan["runs"])
+    lines += ["", f"The stored constraint deviation is at most {stored:.1e} in every run.", ""]
+    long_range = scan["long_range"]
+    narrow = [_case(scan, 300.0, s) for s in (0.8, 0.6)]
+    wide, plain = _case(scan, 300.0, 0.3), _case(scan, 300.0, None)
+    switched_21 = [v for s in (0.8, 0.6, 0.3) if (v := _at(_case(scan, 300.0, s), 2.1)) is not None]
+    lr = {t: _at(long_range, t) for t in (2.1, 0.525)}
+    narrow_orders = [o for c in narrow for o in _orders_below(c, 2.1)]
+    narrow_orders_100 = [o for s in (0.8, 0.6) for o in _orders_below(_case(scan, 100.0, s), 2.1)]
+    plain_100 = _case(scan, 100.0, None)
+    complete = None not in lr.values() and switched_21 and narrow_orders and wide is not None and plain is not None
+    complete = complete and None not in (long_range["paper_figure_timestep_fs"], *(_at(c, 0.525) for c in narrow))
+    if scan.get("quick") or not complete:
+        lines.append(
+            "Long-range orders: "
+            + ", ".join("-" if o["order"] is None else f"{o['order']:.2f}" for o in long_range["orders"])
+            + ". The comparison of the cases needs the full scan."
+        )
+    else:
+        common = [t for t in wide["timesteps_fs"] if t in long_range["timesteps_fs"]]
+        spread = max(abs(_at(wide, t) / _at(long_range, t) - 1) for t in common)
+        wide_100 = _case(scan, 100.0, 0.3)
+        reached_100 = None if wide_100 is None else wide_100["paper_figure_timestep_fs"]
+        lines.append(
+            "With the long-range forces the variation falls with the order "
+            + ", ".join(f"{o['order']:.2f}" for o in long_range["orders"])
+            + " between successive timesteps ("
+            + ", ".join(f"{t}" for t in long_range["timesteps_fs"])
+            + " fs), about 7: the scheme's own truncation error. At 2.1 fs and 300 K that error,"
+            f" {lr[2.1]:.1e} %, is also what every switched cutoff gives ({min(switched_21):.1e} to"
+            f" {max(switched_21):.1e} %), so there the variation is the scheme's truncation error, not the"
+            " switching function. The switching function matters below 2.1 fs with a narrow switching"
+            f" range: switched from 0.8 or 0.6 nm the order falls to {min(narrow_orders):.1f}-{max(narrow_orders):.1f}"
+            " at 300 K"
+            + (
+                ""
+                if not narrow_orders_100
+                else f" ({min(narrow_orders_100):.1f}-{max(narrow_orders_100):.1f} at 100 K)"
+            )
+            + ", and at 0.525 fs and 300 K the variation is"
+            f" {_at(narrow[0], 0.525):.1e} and {_at(narrow[1], 0.525):.1e} %"
+            f" against {lr[0.525]:.1e} % with the long-range forces; switched from 0.3 nm the figures are those"
+            f" of the long-range case to within {100 * spread:.0f} % at every timestep. With a plain cutoff the"
+            f" potential jumps and the variation stays near {_at(plain, 2.1):.1f} % at 300 K"
+            + ("" if _at(plain_100, 2.1) is None else f" and {_at(plain_100, 2.1):.0f} % at 100 K")
+            + " at every timestep: the cutoff, not the scheme, sets it."
+            f" The paper's 1e-8 % (Table 3, no temperature given) is reached at"
+            f" {long_range['paper_figure_timestep_fs']:.2f} fs with the long-range forces at 300 K"
+            + (
+                ""
+                if wide["paper_figure_timestep_fs"] is None
+                else f" ({wide['paper_figure_timestep_fs']:.2f} fs switched from 0.3 nm"
+                + ("" if reached_100 is None else f"; {reached_100:.2f} fs switched from 0.3 nm at 100 K")
+                + ")"
+            )
+            + f", and at 2.1 fs the variation is {lr[2.1] / 1e-8:.0f} times the paper's."
+        )
+    lines += [
+        "",
+        "Reference and NumPy give the same figures (the table above), so precision is not the limit in"
+        " double precision; single-precision forces (CPU platform) are (section 3).",
+        "",
+        f"Best: {scan['best']['energy_variation_percent']:.2e} % (paper Table 3: 1e-8 %).",
+        "",
+    ]
+    return lines
+
+
 def write_report(output: Path, timings: dict) -> Path:
     """report.md from the JSON files in ``output``."""
     from omm_axes_validation.paper import format_table
@@ -92,26 +212,7 @@ def write_report(output: Path, timings: dict) -> Path:
         " cost (the same force evaluations per simulated time).",
         "",
         format_table(paper_report),
-        "### What limits the energy conservation",
-        "",
-        "The paper scheme on 16 molecules for 2.1 ps (NumPy backend, double precision, cutoff 0.9 nm) against"
-        " the timestep, the width of the switching function (none: plain truncation) and the temperature:"
-        " percentage energy variation. The paper attributes its figure to continuous forces; here the"
-        " switching function is C2, so its third derivative jumps where pairs cross the switching distance"
-        " and the cutoff. Reference and NumPy give the same figures (the table above), so precision is not"
-        " the limit in double precision; single-precision forces (CPU platform) are (section 3).",
-        "",
-        "| T (K) | switch from (nm) | dt (fs) | energy variation (%) | max dev. stored |",
-        "|---|---|---|---|---|",
-        *[
-            f"| {r['settings']['temperature']:.0f} | {r['settings']['switch_distance'] or 'none'} | "
-            f"{r['settings']['timestep_fs']} | {r['energy_variation_percent']:.2e} | "
-            f"{r['max_constraint_deviation']:.1e} |"
-            for r in scan["runs"]
-        ],
-        "",
-        f"Best: {scan['best']['energy_variation_percent']:.2e} % (paper Table 3: 1e-8 %).",
-        "",
+        *energy_scan_section(scan),
         "## 2. Section 3.3: the 2-D example",
         "",
         "![section 3.3](section33.png)",
