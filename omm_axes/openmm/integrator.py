@@ -102,6 +102,18 @@ def _name(code: float, registry: Mapping[str, Any]) -> str | None:
     return names[index] if index < len(names) else f"#{int(code)}"
 
 
+#: Forces that OpenMM applies between the steps of its own integrators; refused, never ignored.
+_UNHONOURED_FORCES = frozenset(
+    {
+        "AndersenThermostat",
+        "MonteCarloBarostat",
+        "MonteCarloAnisotropicBarostat",
+        "MonteCarloMembraneBarostat",
+        "MonteCarloFlexibleBarostat",
+    }
+)
+
+
 class AxisIntegrationError(IntegrationError, openmm.OpenMMException):
     """A blown-up integration: both an :class:`~omm_axes.core.dynamics.IntegrationError` (a
     ``FloatingPointError``) and an ``openmm.OpenMMException``, as OpenMM's own integrators raise.
@@ -277,6 +289,12 @@ class AxisIntegrator(openmm.CustomIntegrator):
         self, context: openmm.Context, positions: NDArray[np.float64], shapes_from_checkpoint: bool = False
     ) -> None:
         system = context.getSystem()
+        for force in system.getForces():
+            if type(force).__name__ in _UNHONOURED_FORCES:
+                raise ValueError(
+                    f"the System holds a {type(force).__name__}, which OpenMM applies between the steps of its own "
+                    "integrators and this integrator does not apply: remove it (this integrator runs NVE)"
+                )
         found = bodies_from_system(system, positions, self._groups)
         if shapes_from_checkpoint:
             found = self._stored_shapes(found)

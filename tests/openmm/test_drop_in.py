@@ -179,3 +179,24 @@ def test_checkpoint_continuation_by_platform(tmp_path, platform):
             ).max()
         )
         assert difference < 1e-6 and verlet < 1e-6
+
+
+@pytest.mark.parametrize(
+    "force",
+    [
+        lambda: openmm.MonteCarloBarostat(1000 * unit.bar, 300 * unit.kelvin, 5),
+        lambda: openmm.AndersenThermostat(300 * unit.kelvin, 50 / unit.picosecond),
+        lambda: openmm.MonteCarloAnisotropicBarostat(openmm.Vec3(1, 1, 1) * unit.bar, 300 * unit.kelvin),
+    ],
+)
+def test_between_step_forces_are_refused_not_ignored(force):
+    box = build_propane(cells=1, temperature=300.0, seed=0)
+    system, topology, positions = box.to_openmm(cutoff=0.4)
+    made = force()
+    system.addForce(made)
+    integrator = AxisIntegrator(2.1 * unit.femtoseconds)
+    simulation = Simulation(topology, system, integrator, openmm.Platform.getPlatformByName("Reference"))
+    simulation.context.setPositions(positions)
+    with pytest.raises(ValueError, match=type(made).__name__) as raised:
+        simulation.step(1)
+    assert "\n" not in str(raised.value)
