@@ -1,38 +1,11 @@
-"""Time-stepping schemes for first-order systems y' = f(y) (Perram & Petersen, section 5).
+"""Time-stepping schemes and their registry.
 
-The schemes know nothing of rigid bodies: they advance a flat float64 state vector with a
-``derivative`` callable (one force evaluation per call), and leave the section-4
-correction to the caller, which hands the corrected state back through ``accept``. Both
-forms of the equations of motion are first-order systems (Lagrangian: (R, R-dot, u, u-dot);
-Hamiltonian: (R, P, u, p)), so the Runge-Kutta and Adams schemes work with either; Gear's
-needs the Lagrangian form's (q, v) pairs (a :class:`SecondOrderLayout` says where they are).
-A ``derivative`` must return a new array, not its argument or a view of it.
-
-Schemes
--------
-``rk4``
-    Classical fourth-order Runge-Kutta, 4 evaluations per step.
-``rk5``
-    Butcher's six-stage fifth-order Runge-Kutta (Butcher 1964; Hairer, Norsett & Wanner,
-    *Solving ODEs I*, sec. II.5), 6 evaluations per step.
-``splitting``
-    Symplectic, time-reversible second-order splitting in axis coordinates with exact
-    principal-axis rotor flows, one evaluation per step (:mod:`omm_axes.core.splitting`); it
-    integrates the Lagrangian form's bodies with their generalized forces, which it takes from
-    the form (:func:`system_arguments`), and keeps the forces and body angular momenta as its
-    one history row.
-``paper``
-    The paper's scheme: ``start_steps`` (7) RK5 steps of ``start_timestep`` (0.52 fs), then a
-    seventh-order predictor-corrector at ``timestep`` (2.1 fs): Gear's, for second-order
-    equations, with one force evaluation per step (``variant="gear"``, the default), or the
-    order-7 Adams method for first-order systems (``variant="adams"``).
-
-The predictor-correctors carry their history in Nordsieck form; why these forms, their
-coefficients and their stability are described in :mod:`~omm_axes.core.schemes.predictor_corrector`.
-
-Every scheme satisfies the :class:`Scheme` protocol; :data:`METHODS` builds them by name,
-:func:`history_layout` says how much history one would keep without building it, and
-:func:`system_arguments` what a scheme takes from the dynamics' form when it is built.
+:data:`METHODS` maps a name to a factory: ``paper`` (RK5 start, then the seventh-order Gear or
+Adams predictor-corrector, :mod:`~omm_axes.core.schemes.predictor_corrector`), ``splitting`` (the
+symplectic scheme of :mod:`~omm_axes.core.splitting`), ``rk5`` and ``rk4``
+(:mod:`~omm_axes.core.schemes.runge_kutta`). Every scheme satisfies the :class:`Scheme` protocol
+(:mod:`~omm_axes.core.schemes.protocol`); the derivation of the predictor-correctors is in their
+module's docstring.
 """
 
 from __future__ import annotations
