@@ -457,6 +457,58 @@ class AxisDynamics:
         self._method_settings = self._scheme_arguments()
         self._method = make_method(**self._method_settings)
 
+    # -- changes between steps (thermostats, barostats, centre-of-mass motion) -------------
+
+    def boost(self, velocity: Any) -> None:
+        """Add the uniform ``velocity`` (3,) nm/ps to every centre velocity: a Galilean transformation.
+
+        The rotations and the positions are untouched. Forces depend only on relative positions,
+        so the boosted trajectory R_b(t) + (t - t_n) velocity is again a solution, and the scheme's
+        history is shifted to represent exactly that trajectory
+        (:meth:`~omm_axes.core.schemes.Scheme.shift_history`): the run goes on as if it had
+        started in the moving frame, with no restart. Time and step count are kept.
+        """
+        velocity = _checked_array(to_md_array(velocity, "velocity", "velocity"), (3,), "velocity", "component")
+        n = self.bodies.n_bodies
+        uniform = np.broadcast_to(velocity, (n, 3))
+        zeros, axis_zeros = np.zeros((n, 3)), np.zeros((n, 3, 3))
+        # Both forms are linear in the velocities: the state's change is the state of the velocity alone.
+        offset = self.form.from_velocities(zeros, uniform, axis_zeros, axis_zeros)
+        rate = self.form.pack(uniform, zeros, axis_zeros, axis_zeros)
+        self._method.shift_history(offset, rate)
+        self._y = self._y + offset
+        self._version += 1
+
+    def remove_center_of_mass_motion(self) -> NDArray[np.float64]:
+        """Subtract the centre-of-mass velocity sum_b m_b R-dot_b / M from every body (see :meth:`boost`).
+
+        Afterwards the total linear momentum is zero to round-off; the rotations are untouched.
+        Returns the velocity removed (3,) nm/ps.
+        """
+        velocity = self.linear_momentum() / self.bodies.masses.sum()
+        self.boost(-velocity)
+        return velocity
+
+    def scale_centers(self, scale: float) -> None:
+        """Scale every centre of mass about the origin by ``scale``; axes and velocities are kept.
+
+        The move of a Monte Carlo barostat, which scales the molecules' centres with the box. It
+        is no solution of the equations, so the scheme's history belongs to a trajectory that
+        has ended: the splitting scheme recomputes its forces at the new positions (one force
+        evaluation; :meth:`~omm_axes.core.schemes.Scheme.positions_changed`), a Runge-Kutta
+        scheme needs nothing, the paper's predictor-corrector starts again with its Runge-Kutta
+        start. Time and step count are kept.
+        """
+        scale = float(scale)
+        if not (math.isfinite(scale) and scale > 0.0):
+            raise ValueError(f"scale must be a positive finite number, got {scale}")
+        y = self._y.copy()
+        centers, _, _, _ = self.form.unpack(y)
+        centers *= scale
+        if not self._method.positions_changed(y):
+            self._method = make_method(**self._method_settings)
+        self._set_y(y)
+
     # -- observables ---------------------------------------------------------------------
 
     def potential_energy(self) -> float:

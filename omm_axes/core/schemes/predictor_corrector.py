@@ -339,6 +339,32 @@ class PredictorCorrector:
         self._nordsieck = None if nordsieck is None else np.array(nordsieck, dtype=float)
         self._pending = None
 
+    def _row(self, vector: NDArray) -> NDArray:
+        """What a Nordsieck row holds of a state-like ``vector`` (all of it; Gear's: its positions)."""
+        return vector
+
+    def shift_history(self, offset: NDArray, rate: NDArray) -> None:
+        """Shift the history for a trajectory changed by delta(t) = offset + (t - t_n) rate (vectors like y).
+
+        delta is linear in t, so of the Nordsieck vector (z_j = h^j y^(j)(t_n) / j!) only z_0 and
+        z_1 change, by offset and h rate; a kept start derivative f(y_j) = y'(t_j) changes by rate
+        (what the variant keeps of it: Gear keeps the accelerations, which a boost leaves alone).
+        Exact, not an approximation, for a delta that maps solutions onto solutions (a boost).
+        """
+        if self._pending is not None:
+            raise RuntimeError("shift_history() between advance() and accept(): shift the history between steps")
+        if self._nordsieck is not None:
+            self._nordsieck[0] += self._row(offset)
+            self._nordsieck[1] += self.timestep * self._row(rate)
+        if self._start_derivatives:
+            change = self._keep(rate)
+            for derivative in self._start_derivatives:
+                derivative += change
+
+    def positions_changed(self, y: NDArray) -> bool:
+        """False: a multistep history holds the past of a trajectory that a move of the positions ends; restart."""
+        return False
+
 
 class GearPredictorCorrector(PredictorCorrector):
     """The paper's scheme: RK5 start, then Gear's predictor-corrector for y'' = a(q, v).
@@ -384,6 +410,10 @@ class GearPredictorCorrector(PredictorCorrector):
     def _keep(self, first_stage: NDArray) -> NDArray:
         layout = self._layout(first_stage.size)
         return layout.gather(first_stage, layout.velocities)  # the accelerations
+
+    def _row(self, vector: NDArray) -> NDArray:
+        layout = self._layout(vector.size)
+        return layout.gather(vector, layout.positions)
 
     def _history_needed(self) -> int:
         return self.order - 1

@@ -65,3 +65,18 @@ class Scheme(Protocol):
     def set_history(self, history: SchemeHistory) -> None:
         """Continue from :meth:`get_history` output of a scheme with the same settings."""
         ...
+
+    def shift_history(self, offset: NDArray[np.float64], rate: NDArray[np.float64]) -> None:
+        """The trajectory behind the history changes by delta(t) = offset + (t - t_n) rate (vectors like y).
+
+        Called between steps for a change that maps solutions onto solutions (a Galilean boost:
+        offset the centre velocities or momenta, rate the velocity), so that the history stays exact.
+        """
+        ...
+
+    def positions_changed(self, y: NDArray[np.float64]) -> bool:
+        """The stored state became ``y`` by a move that is no solution (a barostat's scaling).
+
+        Update the history at ``y`` and return True, or return False to be built afresh.
+        """
+        ...

@@ -113,3 +113,10 @@ class RungeKutta:
                 f"a {self.name} scheme keeps no history, got one of {len(history.rows)} rows: "
                 "restore it into a dynamics with the method it was made with"
             )
+
+    def shift_history(self, offset: NDArray, rate: NDArray) -> None:
+        """Nothing to shift: a one-step method keeps no history."""
+
+    def positions_changed(self, y: NDArray) -> bool:
+        """Nothing to update: the next step starts from ``y`` alone."""
+        return True

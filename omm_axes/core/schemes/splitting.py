@@ -156,6 +156,28 @@ class SplittingScheme:
         self._raw = None
         self._steps_taken = int(history.steps_taken)
 
+    def shift_history(self, offset: NDArray, rate: NDArray) -> None:
+        """Nothing to shift for a boost: the row holds forces and angular momenta, which it leaves alone.
+
+        The centre velocities are read from the next ``advance``'s y, which the caller has shifted.
+        """
+
+    def positions_changed(self, y: NDArray[np.float64]) -> bool:
+        """Recompute the row's forces F_R, F_k at the positions of ``y`` (one force evaluation); keep the L_k.
+
+        The angular momenta are velocities, which a move of the positions leaves alone; the forces
+        are those at the new positions, as the first half kick of the next step needs them.
+        """
+        if self._raw is not None:
+            raise RuntimeError("positions_changed() between advance() and accept(): move the positions between steps")
+        if self._row is None:
+            return True  # the next advance starts from y alone
+        centers, _, axes, _ = self.system.unpack(y)
+        center_forces, axis_forces = self.system.generalized_forces(centers, axes)
+        _, angular, _, _ = self.system.unpack(self._row)
+        self._row = self.system.pack(center_forces, angular, axis_forces, np.zeros_like(axis_forces))
+        return True
+
 
 def make_splitting(timestep: float, system: SplittingSystem | None = None, **_: Any) -> SplittingScheme:
     """Build a :class:`SplittingScheme`; ``system`` is the Lagrangian form (required)."""
