@@ -62,6 +62,8 @@ from omm_axes.core.forms import FORMS
 from omm_axes.core.rigidbody import RigidBody
 from omm_axes.core.schemes import METHODS, PREDICTOR_CORRECTORS
 from omm_axes.core.settings import validate_settings
+from omm_axes.openmm.between_steps import GLOBAL_VARIABLES as _BETWEEN_STEP_VARIABLES
+from omm_axes.openmm.between_steps import BetweenStepAction, MonteCarloVolumeMove, between_step_actions
 from omm_axes.openmm.forces import OpenMMForces
 from omm_axes.openmm.system import SystemBodies, bodies_from_system
 from omm_axes.units import BOLTZMANN, to_md
@@ -100,18 +102,6 @@ def _name(code: float, registry: Mapping[str, Any]) -> str | None:
     if index < 0:
         return None
     return names[index] if index < len(names) else f"#{int(code)}"
-
-
-#: Forces that OpenMM applies between the steps of its own integrators; refused, never ignored.
-_UNHONOURED_FORCES = frozenset(
-    {
-        "AndersenThermostat",
-        "MonteCarloBarostat",
-        "MonteCarloAnisotropicBarostat",
-        "MonteCarloMembraneBarostat",
-        "MonteCarloFlexibleBarostat",
-    }
-)
 
 
 class AxisIntegrationError(IntegrationError, openmm.OpenMMException):
@@ -224,6 +214,7 @@ class AxisIntegrator(openmm.CustomIntegrator):
             _VARIANT,
             _FORM,
             _TIMESTEP,
+            *_BETWEEN_STEP_VARIABLES,  # the barostat's state, so that checkpoints continue it
         ):
             self.addGlobalVariable(name, 0.0)
         # The bodies' shapes, so that a restored run uses them bit for bit. They come first: OpenMM
@@ -245,6 +236,7 @@ class AxisIntegrator(openmm.CustomIntegrator):
         self._written: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         self._exact_round_trip = False
         self._shapes_stored = False
+        self._between_steps: list[BetweenStepAction] = []
 
     # -- copying is refused: the Python state cannot travel -------------------------------------
 
@@ -289,12 +281,6 @@ class AxisIntegrator(openmm.CustomIntegrator):
         self, context: openmm.Context, positions: NDArray[np.float64], shapes_from_checkpoint: bool = False
     ) -> None:
         system = context.getSystem()
-        for force in system.getForces():
-            if type(force).__name__ in _UNHONOURED_FORCES:
-                raise ValueError(
-                    f"the System holds a {type(force).__name__}, which OpenMM applies between the steps of its own "
-                    "integrators and this integrator does not apply: remove it (this integrator runs NVE)"
-                )
         found = bodies_from_system(system, positions, self._groups)
         if shapes_from_checkpoint:
             found = self._stored_shapes(found)
@@ -313,6 +299,12 @@ class AxisIntegrator(openmm.CustomIntegrator):
             correction=settings.correction,
             method_options=dict(settings.method_options),
         )
+        try:
+            # CMMotionRemover, MonteCarloBarostat: applied before each step; the others refused here.
+            self._between_steps = between_step_actions(system.getForces(), context, self._dynamics, self)
+        except ValueError:
+            self._dynamics = None
+            raise
         self._exact_round_trip = context.getPlatform().getName() in _EXACT_ROUND_TRIP
         self._shapes_stored = False
 
@@ -502,6 +494,8 @@ class AxisIntegrator(openmm.CustomIntegrator):
             self._settings = dynamics.settings
         try:
             for _ in range(steps):
+                for action in self._between_steps:  # as OpenMM's updateContextState, before the step
+                    action.apply(step_count)
                 substeps = max(1, int(round(h / dynamics.next_timestep)))
                 dynamics.step(substeps)
                 time += h
@@ -555,4 +549,7 @@ class AxisIntegrator(openmm.CustomIntegrator):
         result: dict[str, Any] = dict(dynamics.diagnostics())
         result.update(dynamics.kinetic_energies())
         result["temperature"] = self.computeSystemTemperature().value_in_unit(unit.kelvin)
+        for action in self._between_steps:
+            if isinstance(action, MonteCarloVolumeMove):
+                result.update(action.statistics())
         return result
