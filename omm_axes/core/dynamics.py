@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from omm_axes.core import correction as corr
 from omm_axes.core import equations as eq
+from omm_axes.core import splitting
 from omm_axes.core.checkpoint import DynamicsCheckpoint, HistoryLayout
 from omm_axes.core.forms import FORMS, PositionCorrection
 from omm_axes.core.rigidbody import RigidBody, RigidBodySet
@@ -508,6 +509,51 @@ class AxisDynamics:
         if not self._method.positions_changed(y):
             self._method = make_method(**self._method_settings)
         self._set_y(y)
+
+    def set_body_velocities(self, selected: Any, center_velocities: Any, body_angular_momenta: Any) -> None:
+        """New centre velocities and spins for the ``selected`` bodies (a thermostat's redraw); positions kept.
+
+        Parameters
+        ----------
+        selected : array_like of bool, shape=(n_bodies,)
+            The bodies that change; the others keep their state bit for bit.
+        center_velocities : array_like, shape=(n_selected, 3)
+            Their new R-dot (nm/ps).
+        body_angular_momenta : array_like, shape=(n_selected, 3)
+            Their new spin in the body frame, L_j = u_j.L (dalton nm^2/ps), i.e. I_j omega_j; the
+            components with I_j = 0 (along a linear body's axis, all of a point mass's) are ignored.
+
+        The axes' velocities become u_k-dot = omega x u_k with omega_j = L_j / I_j. Forces depend on
+        positions only, so the splitting scheme keeps its forces and takes the new spins
+        (:meth:`~omm_axes.core.schemes.Scheme.velocities_changed`), a Runge-Kutta scheme needs nothing,
+        and the predictor-corrector, whose history is a trajectory the change ends, starts again.
+        """
+        n = self.bodies.n_bodies
+        selected = np.asarray(selected, dtype=bool)
+        if selected.shape != (n,):
+            raise ValueError(f"selected must have shape ({n},), got {selected.shape}")
+        k = int(selected.sum())
+        velocities = _checked_array(center_velocities, (k, 3), "center_velocities", "selected body")
+        spins = _checked_array(body_angular_momenta, (k, 3), "body_angular_momenta", "selected body")
+        if k == 0:
+            return
+        centers, _, axes, _ = self.form.unpack(self._y)
+        center_velocities_all, axes_velocity_all = (part.copy() for part in self.form.velocities(self._y))
+        center_velocities_all[selected] = velocities
+        axes_velocity_all[selected] = splitting.velocities_from_angular_momenta(
+            axes[selected], spins, self.bodies.moments_of_inertia[selected]
+        )
+        changed = self.form.from_velocities(centers, center_velocities_all, axes, axes_velocity_all)
+        self.form.complete(changed, in_place=True)
+        y = self._y.copy()
+        _, rate, _, axes_rate = self.form.unpack(y)
+        _, new_rate, _, new_axes_rate = self.form.unpack(changed)
+        rate[selected] = new_rate[selected]
+        axes_rate[selected] = new_axes_rate[selected]
+        if not self._method.velocities_changed(y, selected):
+            self._method = make_method(**self._method_settings)
+        self._y = y
+        self._version += 1
 
     # -- observables ---------------------------------------------------------------------
 

@@ -39,16 +39,22 @@ and the scheme's history, and only the integrator knows those.
   ``setScaleMoleculesAsRigid(False)`` (scaling every particle) cannot keep bodies rigid and is
   refused. With bonds between bodies OpenMM's molecules are the bonded clusters; here each body
   is scaled on its own, which is a valid move with its own N.
-* ``AndersenThermostat``, ``MonteCarloAnisotropicBarostat``, ``MonteCarloMembraneBarostat``,
+* ``AndersenThermostat(temperature, collisionFrequency)``: the rigid-body equivalent
+  (:class:`AndersenCollisions`): each body collides with probability 1 - exp(-nu h) per step and
+  redraws its centre velocity and body-frame angular momenta from Maxwell-Boltzmann at the
+  Context parameter ``AndersenTemperature``. With it and a ``MonteCarloBarostat`` the integrator
+  samples NPT. Refused with the paper scheme (its history would restart at nearly every step).
+* ``MonteCarloAnisotropicBarostat``, ``MonteCarloMembraneBarostat``,
   ``MonteCarloFlexibleBarostat``, ``RPMDMonteCarloBarostat`` and any other Force named a
   barostat or thermostat: refused when the integrator takes up its Context (the first step),
   with one line naming the Force.
 
 Random numbers and checkpoints. OpenMM's generators cannot be reproduced from Python; each
-action draws from NumPy's PCG64 seeded by (seed, number of attempts so far), so that the whole
-state of the barostat, its seed, adaptive scale and counters, lives in global variables of the
-integrator (:data:`GLOBAL_VARIABLES`) which OpenMM writes into checkpoints: ``loadCheckpoint``
-continues the same sequence of moves. A seed of 0 (OpenMM's default) picks one at random.
+action draws from NumPy's PCG64 seeded by (seed, number of attempts or draws so far), so that
+the whole state of the barostat and the thermostat, seeds, adaptive scale and counters, lives
+in global variables of the integrator (:data:`GLOBAL_VARIABLES`) which OpenMM writes into
+checkpoints: ``loadCheckpoint`` continues the same sequence of moves. A seed of 0 (OpenMM's
+default) picks one at random.
 """
 
 from __future__ import annotations
@@ -67,6 +73,7 @@ from omm_axes.units import BOLTZMANN
 __all__ = [
     "GLOBAL_VARIABLES",
     "REFUSED_FORCES",
+    "AndersenCollisions",
     "BetweenStepAction",
     "CenterOfMassMotionRemoval",
     "GlobalVariables",
@@ -84,6 +91,8 @@ _BAROSTAT_ACCEPTED = "axes_barostat_accepted"
 _BAROSTAT_TOTAL_ATTEMPTED = "axes_barostat_total_attempted"
 _BAROSTAT_TOTAL_ACCEPTED = "axes_barostat_total_accepted"
 _BAROSTAT_SEED = "axes_barostat_seed"
+_ANDERSEN_SEED = "axes_andersen_seed"
+_ANDERSEN_DRAWS = "axes_andersen_draws"
 
 #: The integrator's global variables that hold the between-step state (all start at 0).
 GLOBAL_VARIABLES: tuple[str, ...] = (
@@ -94,11 +103,12 @@ GLOBAL_VARIABLES: tuple[str, ...] = (
     _BAROSTAT_TOTAL_ATTEMPTED,
     _BAROSTAT_TOTAL_ACCEPTED,
     _BAROSTAT_SEED,
+    _ANDERSEN_SEED,
+    _ANDERSEN_DRAWS,
 )
 
 #: Forces that OpenMM applies between steps and this integrator refuses, with the reason.
 REFUSED_FORCES: dict[str, str] = {
-    "AndersenThermostat": "use a thermostatted integrator instead",
     "MonteCarloAnisotropicBarostat": "use an isotropic MonteCarloBarostat",
     "MonteCarloMembraneBarostat": "use an isotropic MonteCarloBarostat",
     "MonteCarloFlexibleBarostat": "use an isotropic MonteCarloBarostat",
@@ -199,12 +209,8 @@ class MonteCarloVolumeMove:
 
     def _random(self, attempt: int) -> tuple[float, float]:
         """The two uniform numbers in [0, 1) of attempt number ``attempt`` (the volume change, the acceptance)."""
-        seed = self._get(_BAROSTAT_SEED)
-        if seed == 0.0:
-            # OpenMM's seed 0: a random one, kept so that a checkpoint continues the same sequence.
-            seed = float(self.seed if self.seed != 0 else 1 + secrets.randbelow(2**52 - 1))
-            self._set(_BAROSTAT_SEED, seed)
-        generator = np.random.Generator(np.random.PCG64([int(seed), attempt]))
+        # OpenMM's seed 0: a random one, kept so that a checkpoint continues the same sequence.
+        generator = np.random.Generator(np.random.PCG64([_seed(self.variables, _BAROSTAT_SEED, self.seed), attempt]))
         first, second = generator.random(2)
         return float(first), float(second)
 
@@ -293,12 +299,95 @@ class MonteCarloVolumeMove:
         }
 
 
+def _seed(variables: GlobalVariables, name: str, seed: int) -> int:
+    """The seed kept in global ``name``: the Force's, or for its 0 a random one, stored on first use."""
+    kept = float(variables.getGlobalVariableByName(name))
+    if kept == 0.0:
+        kept = float(seed if seed != 0 else 1 + secrets.randbelow(2**52 - 1))
+        variables.setGlobalVariableByName(name, kept)
+    return int(kept)
+
+
+class AndersenCollisions:
+    """``AndersenThermostat`` for rigid bodies: whole-body collisions with a heat bath before each step.
+
+    Each body (a rigid molecule or a free particle) collides with probability
+    p = 1 - exp(-nu h) per step (nu the collision frequency, h the step; OpenMM's probability
+    per constraint group), and a colliding body gets a new centre velocity and new body-frame
+    angular momenta drawn from the Maxwell-Boltzmann distribution at T:
+
+        R-dot ~ N(0, kT / m) per component,   L_j ~ N(0, kT I_j) for each principal moment I_j > 0,
+
+    which is the canonical distribution of a rigid body's momenta (kinetic energy
+    |P|^2 / 2m + sum_j L_j^2 / 2 I_j, the L_j canonical momenta up to a Jacobian that depends on
+    the orientation only); a linear body draws its two perpendicular components, a free particle
+    only R-dot. OpenMM's own kernel redraws every atom of the group and projects onto the
+    constraints, which gives the same distribution. T and nu are read from the Context parameters
+    ``AndersenTemperature`` and ``AndersenCollisionFrequency`` at every step, so
+    ``context.setParameter`` works.
+
+    A collision changes some bodies' velocities, which no transformation of a multistep history
+    follows: the paper's predictor-corrector would restart at nearly every step and never leave
+    its Runge-Kutta start, so it is refused with this thermostat; the splitting scheme keeps its
+    forces and takes the new spins, the Runge-Kutta schemes need nothing.
+
+    Parameters
+    ----------
+    force : openmm.AndersenThermostat
+    context : openmm.Context
+    dynamics : AxisDynamics
+    variables : GlobalVariables
+        The integrator: the seed and the count of draws live in its global variables.
+    """
+
+    force_name = "AndersenThermostat"
+
+    def __init__(
+        self,
+        force: openmm.AndersenThermostat,
+        context: openmm.Context,
+        dynamics: AxisDynamics,
+        variables: GlobalVariables,
+    ):
+        if dynamics.method == "paper":
+            raise ValueError(
+                "the System holds an AndersenThermostat, whose collisions would restart the paper scheme's "
+                'predictor-corrector at nearly every step: use method="splitting" (or "rk4", "rk5")'
+            )
+        self.seed = int(force.getRandomNumberSeed())
+        self.context = context
+        self.dynamics = dynamics
+        self.variables = variables
+        bodies = dynamics.bodies
+        self._mass_sigma = 1.0 / np.sqrt(bodies.masses)[:, None]
+        self._inertia_sigma = np.sqrt(bodies.moments_of_inertia)  # zero where I_j = 0: nothing drawn there
+
+    def apply(self, step_count: int) -> None:
+        """Collide each body with probability 1 - exp(-nu h) and redraw its momenta at the bath's temperature."""
+        context, dynamics = self.context, self.dynamics
+        frequency = context.getParameter(openmm.AndersenThermostat.CollisionFrequency())
+        temperature = context.getParameter(openmm.AndersenThermostat.Temperature())
+        probability = -math.expm1(-frequency * dynamics.timestep)
+        draws = int(self.variables.getGlobalVariableByName(_ANDERSEN_DRAWS))
+        generator = np.random.Generator(np.random.PCG64([_seed(self.variables, _ANDERSEN_SEED, self.seed), draws]))
+        self.variables.setGlobalVariableByName(_ANDERSEN_DRAWS, draws + 1)
+        selected = generator.random(dynamics.bodies.n_bodies) < probability
+        count = int(selected.sum())
+        if count == 0:
+            return
+        sigma = math.sqrt(BOLTZMANN * temperature)
+        velocities = generator.standard_normal((count, 3)) * (sigma * self._mass_sigma[selected])
+        spins = generator.standard_normal((count, 3)) * (sigma * self._inertia_sigma[selected])
+        dynamics.set_body_velocities(selected, velocities, spins)
+
+
 def _refusal(force: openmm.Force) -> str | None:
     """Why ``force`` cannot be honoured, or None for a Force that is no between-step Force or is honoured."""
     name = type(force).__name__
     if name in REFUSED_FORCES:
         return REFUSED_FORCES[name]
-    if name not in ("MonteCarloBarostat", "CMMotionRemover") and ("Barostat" in name or "Thermostat" in name):
+    honoured = ("MonteCarloBarostat", "CMMotionRemover", "AndersenThermostat")
+    if name not in honoured and ("Barostat" in name or "Thermostat" in name):
         return "this integrator does not apply it"
     return None
 
@@ -328,6 +417,8 @@ def between_step_actions(
             )
         if isinstance(force, openmm.CMMotionRemover):
             actions.append(CenterOfMassMotionRemoval(force, dynamics))
+        elif isinstance(force, openmm.AndersenThermostat):
+            actions.append(AndersenCollisions(force, context, dynamics, variables))
         elif isinstance(force, openmm.MonteCarloBarostat):
             barostats += 1
             if barostats > 1:

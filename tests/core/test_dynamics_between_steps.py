@@ -163,6 +163,55 @@ def test_scaled_centres_continue_as_a_fresh_start_from_the_scaled_state(method, 
     np.testing.assert_allclose(moved.site_velocities(), fresh.site_velocities(), rtol=0, atol=1e-11)
 
 
+@pytest.mark.parametrize("method, form", SCHEMES)
+def test_new_body_velocities_are_the_drawn_motion_and_the_run_continues_as_a_fresh_start(method, form):
+    """set_body_velocities: selected bodies move with the given V and L_j, the others keep their state.
+
+    Checked on the sites, independently of the package's equations: the site velocities of a
+    selected body are V + omega x (r_i - R) with omega = sum_j (L_j / I_j) u_j, so its site
+    kinetic energy is m|V|^2/2 + sum_j L_j^2 / 2 I_j and its spin sum m_i (r_i - R) x (v_i - V)
+    is sum_j L_j u_j (components with I_j = 0 dropped). The run then continues as a fresh start
+    from that state (the splitting scheme keeps its forces and takes the new spins).
+    """
+    dynamics = _start(method, form)
+    dynamics.step(12)
+    before = dynamics.state
+    bodies = dynamics.bodies
+    selected = np.zeros(bodies.n_bodies, dtype=bool)
+    selected[[0, 2, 3, 5]] = True  # a linear, the planar, the 3-D body and the point mass
+    rng = np.random.default_rng(8)
+    velocities = rng.normal(size=(4, 3))
+    spins = rng.normal(size=(4, 3))
+    dynamics.set_body_velocities(selected, velocities, spins)
+    after = dynamics.state
+    np.testing.assert_array_equal(after.centers, before.centers)
+    np.testing.assert_array_equal(after.axes[~selected], before.axes[~selected])
+    np.testing.assert_array_equal(after.center_velocities[~selected], before.center_velocities[~selected])
+    np.testing.assert_array_equal(after.axes_velocity[~selected], before.axes_velocity[~selected])
+    np.testing.assert_allclose(after.center_velocities[selected], velocities, rtol=1e-14)
+    site_velocities = dynamics.site_velocities()
+    sites = dynamics.site_positions()
+    inertia = bodies.moments_of_inertia
+    for index, body in enumerate(np.flatnonzero(selected)):
+        mine = bodies.site_body == body
+        masses = bodies.site_masses[mine]
+        relative, moving = sites[mine] - after.centers[body], site_velocities[mine] - velocities[index]
+        dropped = np.where(inertia[body] > 0, spins[index], 0.0)
+        kinetic = 0.5 * masses @ np.sum(site_velocities[mine] ** 2, axis=1)
+        expected = 0.5 * bodies.masses[body] * velocities[index] @ velocities[index]
+        expected += 0.5 * np.sum(np.divide(dropped**2, inertia[body], out=np.zeros(3), where=inertia[body] > 0))
+        assert kinetic == pytest.approx(expected, rel=1e-12)
+        spin = np.sum(masses[:, None] * np.cross(relative, moving), axis=0)
+        np.testing.assert_allclose(spin, dropped @ after.axes[body], atol=1e-12)
+
+    fresh = _start(method, form)
+    fresh.set_state(after)
+    fresh.step(10)
+    dynamics.step(10)
+    np.testing.assert_allclose(dynamics.site_positions(), fresh.site_positions(), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(dynamics.site_velocities(), fresh.site_velocities(), rtol=0, atol=1e-11)
+
+
 def test_bad_boosts_and_scales_are_refused():
     dynamics = _start("splitting", "lagrangian")
     with pytest.raises(ValueError, match="velocity must have shape"):

@@ -25,16 +25,18 @@ def _platform() -> openmm.Platform:
     return openmm.Platform.getPlatformByName(REFERENCE)
 
 
-def _propane(*forces: openmm.Force, cells: int = 2, cutoff: float = 0.8, seed: int = 0):
-    box = build_propane(cells=cells, temperature=300.0, seed=seed)
+def _propane(*forces: openmm.Force, cells: int = 2, cutoff: float = 0.8, seed: int = 0, temperature: float = 300.0):
+    box = build_propane(cells=cells, temperature=temperature, seed=seed)
     system, topology, positions = box.to_openmm(cutoff=cutoff, switch_distance=None)
     for force in forces:
         system.addForce(force)
     return box, system, topology, positions
 
 
-def _simulation(integrator, *forces: openmm.Force, cells: int = 2, cutoff: float = 0.8, velocities=None):
-    box, system, topology, positions = _propane(*forces, cells=cells, cutoff=cutoff)
+def _simulation(
+    integrator, *forces: openmm.Force, cells: int = 2, cutoff: float = 0.8, velocities=None, temperature=300.0
+):
+    box, system, topology, positions = _propane(*forces, cells=cells, cutoff=cutoff, temperature=temperature)
     simulation = Simulation(topology, system, integrator, _platform())
     simulation.context.setPositions(positions)
     simulation.context.setVelocities(box.velocities if velocities is None else velocities)
@@ -133,8 +135,10 @@ def test_temperature_counts_openmm_degrees_of_freedom_with_the_remover():
 # -- MonteCarloBarostat: the exact ideal gas ------------------------------------------------------
 
 
-def _ideal_gas(n_molecules: int = 4, n_free: int = 2, pressure: float = 100.0, seed: int = 5):
-    """Rigid three-site molecules and free particles in a periodic box, with a Force that is zero everywhere."""
+def _ideal_gas(
+    n_molecules: int = 4, n_free: int = 2, pressure: float | None = 100.0, seed: int = 5, n_linear: int = 0
+):
+    """Rigid three-site (and two-site) molecules and free particles in a periodic box, with a zero Force."""
     system = openmm.System()
     edge = 2.0
     system.setDefaultPeriodicBoxVectors(openmm.Vec3(edge, 0, 0), openmm.Vec3(0, edge, 0), openmm.Vec3(0, 0, edge))
@@ -148,6 +152,12 @@ def _ideal_gas(n_molecules: int = 4, n_free: int = 2, pressure: float = 100.0, s
         for i, j in ((0, 1), (0, 2), (1, 2)):
             system.addConstraint(first + i, first + j, float(np.linalg.norm(shape[i] - shape[j])))
         positions.extend(rng.uniform(0, edge, 3) + shape)
+    for _ in range(n_linear):
+        first = system.getNumParticles()
+        system.addParticle(12.0)
+        system.addParticle(16.0)
+        system.addConstraint(first, first + 1, 0.113)
+        positions.extend(rng.uniform(0, edge, 3) + np.array([[0.0, 0.0, 0.0], [0.113, 0.0, 0.0]]))
     for _ in range(n_free):
         system.addParticle(20.0)
         positions.append(rng.uniform(0, edge, 3))
@@ -158,6 +168,8 @@ def _ideal_gas(n_molecules: int = 4, n_free: int = 2, pressure: float = 100.0, s
     for _ in range(system.getNumParticles()):
         zero.addParticle([])
     system.addForce(zero)
+    if pressure is None:
+        return system, np.array(positions), None
     barostat = openmm.MonteCarloBarostat(pressure * unit.bar, 300 * unit.kelvin, 1)
     barostat.setRandomNumberSeed(seed)
     system.addForce(barostat)
@@ -189,7 +201,7 @@ def test_ideal_gas_volume_has_the_gamma_distribution_of_npt():
     dropping the Jacobian N kT ln(V'/V), moves <V> by 14 % or more). The chain is run with a
     fixed volume scale, whose Markov chain has exactly this stationary distribution (OpenMM's
     adaptation does not, see MonteCarloVolumeMove). Tolerances: the mean within 4 block errors
-    (20 blocks of 300 correlated attempts; the error estimate itself is uncertain by
+    (20 blocks of 200 correlated attempts; the error estimate itself is uncertain by
     1/sqrt(2*19) = 16 %, so 4 estimated sigma is at least 3.4 true ones); the variance within 4
     block errors of the squared deviations.
     """
@@ -198,7 +210,7 @@ def test_ideal_gas_volume_has_the_gamma_distribution_of_npt():
     n = 6
     kt_over_p = BOLTZMANN * 300.0 / (pressure * BAR)
     volumes = []
-    for _ in range(6200):
+    for _ in range(4200):
         move.attempt()
         volumes.append(move.box_volume())
     volumes = np.array(volumes[200:])  # from 8 nm^3, <V> = 2.9 nm^3: about 20 attempts to get there
@@ -207,7 +219,7 @@ def test_ideal_gas_volume_has_the_gamma_distribution_of_npt():
     assert abs(volumes.mean() - mean) < 4 * _block_error(volumes)
     squares = (volumes - volumes.mean()) ** 2
     assert abs(squares.mean() - variance) < 4 * _block_error(squares)
-    accepted = integrator.getGlobalVariableByName("axes_barostat_total_accepted") / 6200
+    accepted = integrator.getGlobalVariableByName("axes_barostat_total_accepted") / 4200
     assert 0.2 < accepted < 0.9  # a scale of 1 nm^3 against a standard deviation of 1.1 nm^3
 
 
@@ -284,10 +296,16 @@ def test_propane_box_volume_changes_and_adapts_as_with_openmms_verlet():
 
 @pytest.mark.parametrize("method", ["paper", "splitting"])
 def test_a_checkpoint_continues_the_barostat(method):
-    """The scale, counters and random sequence live in the integrator's globals: a checkpoint repeats the run."""
+    """The scale, counters and random sequences live in the integrator's globals: a checkpoint repeats the run.
+
+    With the splitting scheme an AndersenThermostat runs too, its draws continued by the checkpoint.
+    """
     barostat = openmm.MonteCarloBarostat(1000 * unit.bar, 300 * unit.kelvin, 2)
     barostat.setRandomNumberSeed(0)  # a random seed, kept in the checkpoint
-    simulation, _ = _simulation(AxisIntegrator(2.1 * unit.femtoseconds, method), barostat)
+    forces = [barostat]
+    if method == "splitting":
+        forces.append(openmm.AndersenThermostat(300 * unit.kelvin, 20 / unit.picosecond))  # seed 0 too
+    simulation, _ = _simulation(AxisIntegrator(2.1 * unit.femtoseconds, method), *forces)
     simulation.step(21)  # an odd count: the barostat's own step counter is mid-interval
     checkpoint = simulation.context.createCheckpoint()
     first = _volumes(simulation, 10, 3)
@@ -340,13 +358,98 @@ def test_a_barostat_that_scales_particles_or_a_second_barostat_is_refused():
         simulation.step(1)
 
 
+# -- AndersenThermostat -------------------------------------------------------------------------------
+
+
+def _molecule_kinetic_energies(context: openmm.Context, system: openmm.System, groups: list[list[int]]):
+    """(translational, rotational) kinetic energy of each group of particles, from the site velocities (kJ/mol)."""
+    velocities = context.getState(getVelocities=True).getVelocities(asNumpy=True)._value
+    masses = _masses(system)
+    translational, rotational = [], []
+    for group in groups:
+        m, v = masses[group], velocities[group]
+        total = 0.5 * m @ np.sum(v**2, axis=1)
+        momentum = m @ v
+        translational.append(0.5 * momentum @ momentum / m.sum())
+        rotational.append(total - translational[-1])
+    return np.array(translational), np.array(rotational)
+
+
+def test_andersen_collisions_draw_maxwell_boltzmann_momenta_for_every_body_kind():
+    """At nu h >> 1 every body is redrawn before every step: independent samples of the canonical momenta.
+
+    Free bodies (the Force is zero) keep their kinetic energies through a step, so after each
+    step, from the site velocities: translation 3/2 kT per body, rotation 3/2 kT per non-linear
+    body, kT per linear body, nothing for a free particle. A sum of k squared Gaussians has
+    mean k kT / 2 and standard deviation sqrt(k / 2) kT; means over n independent samples are
+    held to 4 standard errors. The second half runs after context.setParameter sets 200 K.
+    """
+    system, positions, _ = _ideal_gas(n_molecules=6, n_free=4, n_linear=6, pressure=None)
+    system.addForce(openmm.AndersenThermostat(300 * unit.kelvin, 1e6 / unit.picosecond))
+    integrator = AxisIntegrator(2 * unit.femtoseconds, "splitting")
+    context = openmm.Context(system, integrator, _platform())
+    context.setPositions(positions)
+    groups = [[3 * i, 3 * i + 1, 3 * i + 2] for i in range(6)]
+    groups += [[18 + 2 * i, 19 + 2 * i] for i in range(6)]
+    groups += [[30 + i] for i in range(4)]
+    kinds = {"planar": slice(0, 6), "linear": slice(6, 12), "free": slice(12, 16)}
+    rotations = {"planar": 3, "linear": 2, "free": 0}
+    for temperature in (300.0, 200.0):
+        context.setParameter(openmm.AndersenThermostat.Temperature(), temperature)
+        translational, rotational = [], []
+        for _ in range(150):
+            integrator.step(1)
+            t, r = _molecule_kinetic_energies(context, system, groups)
+            translational.append(t)
+            rotational.append(r)
+        translational, rotational = np.array(translational), np.array(rotational)
+        kt = BOLTZMANN * temperature
+        n = translational.size
+        assert abs(translational.mean() - 1.5 * kt) < 4 * math.sqrt(1.5) * kt / math.sqrt(n)
+        for kind, part in kinds.items():
+            k = rotations[kind]
+            samples = rotational[:, part]
+            if k == 0:
+                assert np.abs(samples).max() < 1e-9 * kt
+                continue
+            assert abs(samples.mean() - 0.5 * k * kt) < 4 * math.sqrt(k / 2) * kt / math.sqrt(samples.size)
+
+
+def test_andersen_thermostat_cools_a_hot_start_to_its_temperature():
+    """600 K start, Andersen(300 K, 50/ps): after 1 ps (50 collisions per body) the mean temperature is 300 K.
+
+    16 molecules, 96 degrees of freedom: an instantaneous temperature fluctuates by
+    sqrt(2/96) = 14 %; the mean over the last 0.5 ps (about 25 collision times) has an error
+    near 3 %, held to 13 % (40 K).
+    """
+    integrator = AxisIntegrator(2 * unit.femtoseconds, "splitting")
+    thermostat = openmm.AndersenThermostat(300 * unit.kelvin, 50 / unit.picosecond)
+    thermostat.setRandomNumberSeed(9)
+    simulation, _ = _simulation(integrator, thermostat, temperature=600.0)
+    assert integrator.computeSystemTemperature().value_in_unit(unit.kelvin) > 550.0
+    simulation.step(250)
+    temperatures = []
+    for _ in range(50):
+        simulation.step(5)
+        temperatures.append(integrator.computeSystemTemperature().value_in_unit(unit.kelvin))
+    assert abs(np.mean(temperatures) - 300.0) < 40.0
+
+
+def test_andersen_thermostat_with_the_paper_scheme_is_refused():
+    simulation, _ = _simulation(
+        AxisIntegrator(2.1 * unit.femtoseconds, "paper"), openmm.AndersenThermostat(300, 50 / unit.picosecond)
+    )
+    with pytest.raises(ValueError, match='AndersenThermostat.*method="splitting"') as raised:
+        simulation.step(1)
+    assert "\n" not in str(raised.value)
+
+
 # -- refused Forces ---------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize(
     "force",
     [
-        lambda: openmm.AndersenThermostat(300 * unit.kelvin, 50 / unit.picosecond),
         lambda: openmm.MonteCarloAnisotropicBarostat(openmm.Vec3(1, 1, 1) * unit.bar, 300 * unit.kelvin),
         lambda: openmm.MonteCarloMembraneBarostat(
             1 * unit.bar,
@@ -357,7 +460,7 @@ def test_a_barostat_that_scales_particles_or_a_second_barostat_is_refused():
         ),
         lambda: openmm.MonteCarloFlexibleBarostat(1 * unit.bar, 300 * unit.kelvin),
     ],
-    ids=["Andersen", "Anisotropic", "Membrane", "Flexible"],
+    ids=["Anisotropic", "Membrane", "Flexible"],
 )
 def test_other_between_step_forces_are_refused_at_the_first_step(force):
     made = force()

@@ -184,7 +184,6 @@ def test_checkpoint_continuation_by_platform(tmp_path, platform):
 @pytest.mark.parametrize(
     "force",
     [
-        lambda: openmm.AndersenThermostat(300 * unit.kelvin, 50 / unit.picosecond),
         lambda: openmm.MonteCarloAnisotropicBarostat(openmm.Vec3(1, 1, 1) * unit.bar, 300 * unit.kelvin),
     ],
 )

@@ -365,6 +365,10 @@ class PredictorCorrector:
         """False: a multistep history holds the past of a trajectory that a move of the positions ends; restart."""
         return False
 
+    def velocities_changed(self, y: NDArray, selected: NDArray) -> bool:
+        """False: a multistep history holds the past of a trajectory that new velocities end; restart."""
+        return False
+
 
 class GearPredictorCorrector(PredictorCorrector):
     """The paper's scheme: RK5 start, then Gear's predictor-corrector for y'' = a(q, v).

@@ -80,3 +80,10 @@ class Scheme(Protocol):
         Update the history at ``y`` and return True, or return False to be built afresh.
         """
         ...
+
+    def velocities_changed(self, y: NDArray[np.float64], selected: NDArray[np.bool_]) -> bool:
+        """The ``selected`` bodies' velocities in the stored state became those of ``y`` (a thermostat's redraw).
+
+        Update the history at ``y`` and return True, or return False to be built afresh.
+        """
+        ...

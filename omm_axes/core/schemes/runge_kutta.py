@@ -120,3 +120,7 @@ class RungeKutta:
     def positions_changed(self, y: NDArray) -> bool:
         """Nothing to update: the next step starts from ``y`` alone."""
         return True
+
+    def velocities_changed(self, y: NDArray, selected: NDArray) -> bool:
+        """Nothing to update: the next step starts from ``y`` alone."""
+        return True

@@ -178,6 +178,28 @@ class SplittingScheme:
         self._row = self.system.pack(center_forces, angular, axis_forces, np.zeros_like(axis_forces))
         return True
 
+    def velocities_changed(self, y: NDArray[np.float64], selected: NDArray[np.bool_]) -> bool:
+        """Take the ``selected`` bodies' spins from the u-dot of ``y``; the forces (of the positions) are kept.
+
+        L_j = u_j . sum_k lambda_k u_k x u_k-dot (in the space frame for linear bodies, as the row holds them).
+        """
+        if self._raw is not None:
+            raise RuntimeError("velocities_changed() between advance() and accept(): change velocities between steps")
+        if self._row is None:
+            return True  # the next advance starts from y alone
+        _, _, axes, axes_velocity = self.system.unpack(y)
+        spins = sp.angular_momenta_from_velocities(
+            axes[selected], axes_velocity[selected], self.bodies.lambdas[selected]
+        )
+        linear = self._linear[selected]
+        if linear.any():
+            spins[linear] = sp.space_angular_momenta(axes[selected][linear], spins[linear])
+        row = self._row.copy()
+        _, angular, _, _ = self.system.unpack(row)
+        angular[selected] = spins
+        self._row = row
+        return True
+
 
 def make_splitting(timestep: float, system: SplittingSystem | None = None, **_: Any) -> SplittingScheme:
     """Build a :class:`SplittingScheme`; ``system`` is the Lagrangian form (required)."""
