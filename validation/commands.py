@@ -12,7 +12,7 @@ from pathlib import Path
 
 from omm_axes.app.cli import make_output_folder
 
-__all__ = ["compare", "paper", "validate"]
+__all__ = ["compare", "npt", "paper", "validate"]
 
 
 def paper(commands) -> None:
@@ -27,6 +27,14 @@ def compare(commands) -> None:
     parser.add_argument("--quick", action="store_true", help="16 molecules, three timesteps, short runs")
     parser.add_argument("--output", type=Path, default=Path("."), help="folder for compare.json and figures")
     parser.set_defaults(handler=_run_compare)
+
+
+def npt(commands) -> None:
+    from omm_axes_validation import npt as part
+
+    parser = commands.add_parser("npt", help="the barostat for rigid bodies: exact ideal gas, propane beside OpenMM")
+    part.add_arguments(parser)
+    parser.set_defaults(handler=_run_npt)
 
 
 def validate(commands) -> None:
@@ -49,6 +57,13 @@ def _run_compare(args: argparse.Namespace) -> int:
 
     make_output_folder(args.output)
     return part.write(args.output, quick=args.quick)
+
+
+def _run_npt(args: argparse.Namespace) -> int:
+    from omm_axes_validation import npt as part
+
+    make_output_folder(args.output)
+    return part.write(args.output, quick=args.quick, settings=part.settings_from(args))
 
 
 def _run_validate(args: argparse.Namespace) -> int:
