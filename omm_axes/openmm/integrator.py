@@ -22,6 +22,11 @@ the integrator's constraint tolerance) and then projected onto rigid motion, so 
 integrator and OpenMM's constrained integrators start from the same state; the scheme's history
 starts again.
 
+Between-step Forces. ``CMMotionRemover``, ``MonteCarloBarostat`` and ``AndersenThermostat``,
+which OpenMM's own integrators apply at the start of each step, are applied by this integrator
+before each step, for rigid bodies (:mod:`~omm_axes.openmm.between_steps`); the other barostats
+are refused at the first step with one line naming the Force.
+
 Checkpoints. The integrator keeps its exact state and its scheme's history (the Runge-Kutta
 start values or the predictor-corrector's Nordsieck vector), that is the
 :class:`~omm_axes.core.checkpoint.DynamicsCheckpoint` of its dynamics, in per-particle and
