@@ -71,6 +71,7 @@ from omm_axes.core.dynamics import AxisDynamics
 from omm_axes.units import BOLTZMANN
 
 __all__ = [
+    "BAR",
     "GLOBAL_VARIABLES",
     "REFUSED_FORCES",
     "AndersenCollisions",

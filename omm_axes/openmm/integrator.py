@@ -548,7 +548,10 @@ class AxisIntegrator(openmm.CustomIntegrator):
         return self._engine()[0].kinetic_energies()
 
     def diagnostics(self) -> dict[str, Any]:
-        """Constraint deviation (stored and before the correction), kinetic energy split, counters."""
+        """Constraint deviation (stored and before the correction), kinetic energy split, counters.
+
+        With a MonteCarloBarostat also its attempts, acceptances and volume scale (nm^3).
+        """
         self._synchronize(self._context())
         dynamics, _ = self._engine()
         result: dict[str, Any] = dict(dynamics.diagnostics())
