@@ -103,7 +103,9 @@ class Form(ABC):
     def generalized_forces(self, centers: NDArray, axes: NDArray) -> tuple[NDArray, NDArray]:
         """One call of the backend: the generalized forces (3.8) at (R, U) (no energy needed)."""
         self.force_evaluations += 1
-        return self.bodies.generalized_forces(forces_only(self.forces, self.bodies.site_positions(centers, axes)))
+        return self.bodies.generalized_forces(
+            forces_only(self.forces, self.bodies.site_positions(centers, axes)), axes
+        )
 
     def complete(self, y: NDArray, in_place: bool = False) -> NDArray:
         """Rebuild the non-dynamical axes (and their velocities) from the dynamical ones.

@@ -27,6 +27,17 @@ Which shapes are accepted (:meth:`RigidBody.from_sites`):
   with a tiny lambda_3 but a proper lambda_2 (nearly planar) has no small moment of inertia
   and is kept as a 3-D body.
 
+Massless sites (the virtual sites of OpenMM: a water model's charge site, lone pairs) are
+body-fixed sites of zero mass, added with :meth:`RigidBody.with_massless_sites`: they take no
+part in the centre of mass, in A or in the degrees of freedom, only their positions r_i =
+R + sum_k x_ik u_k are carried. A linear body carries them on its line only (its orientation
+about the line is not defined). A planar body may carry them off its plane (TIP5P's lone pairs,
+x_i3 != 0): their position then depends on u_3 = u_1 x u_2, so :meth:`RigidBodySet.site_positions`
+builds u_3 from the dynamical axes for such bodies, and :meth:`RigidBodySet.generalized_forces`
+passes the force on u_3, F_3 = sum_i x_i3 f_i, to the dynamical axes by the chain rule:
+dV = -F_3 . (du_1 x u_2 + u_1 x du_2), so F_1 += u_2 x F_3 and F_2 += F_3 x u_1 (the torque
+u_3 x F_3 is unchanged).
+
 Conventions used throughout the package:
 
 * eigenvalues sorted in decreasing order, so the dynamical axes are always the first
@@ -234,6 +245,8 @@ class RigidBody:
         body_coordinates = np.array(body_coordinates, dtype=float)
         if masses.size == 1:
             return cls.point_mass(masses[0])
+        if np.count_nonzero(masses > 0) < 2 or np.any(masses < 0):
+            raise ValueError(f"a rigid body needs at least 2 sites of positive mass, got masses {masses.tolist()}")
         if lambdas.shape != (3,) or body_coordinates.shape != (masses.size, 3):
             raise ValueError(f"need 3 lambdas and ({masses.size}, 3) body coordinates for {masses.size} sites")
         n_axes = int(np.count_nonzero(lambdas))
@@ -263,6 +276,53 @@ class RigidBody:
         return int(self.masses.size)
 
     @property
+    def n_massless(self) -> int:
+        """Number of massless (virtual) sites, always the last ones."""
+        return int(np.count_nonzero(self.masses == 0))
+
+    def with_massless_sites(self, positions: Any) -> RigidBody:
+        """This body with massless body-fixed sites appended after its sites.
+
+        Parameters
+        ----------
+        positions : array_like, shape=(n, 3)
+            Positions of the new sites (nm or a length quantity) in the frame of the reference
+            configuration (:attr:`center`, :attr:`axes`); their body coordinates are
+            x_ik = (r_i - R).u_k (2.15). The centre, A and the kind of the body are unchanged.
+
+        Raises
+        ------
+        ValueError
+            For a point mass, non-finite positions, or a site off the line of a linear body by
+            more than ``SNAP_DISTANCE`` (such a site has no defined position).
+        """
+        positions = to_md_array(positions, "length", "positions").reshape(-1, 3)
+        if self.kind is BodyKind.POINT:
+            raise ValueError("a point mass cannot carry massless sites; they need a rigid body of 2 or more sites")
+        if not np.all(np.isfinite(positions)):
+            raise ValueError("massless site positions must be finite")
+        coordinates = (positions - self.center) @ self.axes.T
+        if self.kind is BodyKind.LINEAR:
+            off = float(np.abs(coordinates[:, 1:]).max(initial=0.0))
+            if off > SNAP_DISTANCE:
+                raise ValueError(
+                    f"a massless site lies {off:.3g} nm off the line of a linear body, where its position is not "
+                    "defined (the body's orientation about its line is not); place it on the line"
+                )
+            coordinates[:, 1:] = 0.0
+        arrays = (
+            np.concatenate([self.masses, np.zeros(len(positions))]),
+            self.center.copy(),
+            self.lambdas.copy(),
+            self.axes.copy(),
+            np.concatenate([self.body_coordinates, coordinates]),
+        )
+        for array in arrays:
+            array.setflags(write=False)
+        masses, center, lambdas, axes, body_coordinates = arrays
+        return RigidBody(masses, self.mass, center, lambdas, axes, body_coordinates, self.kind)
+
+    @property
     def n_axes(self) -> int:
         """Number of dynamical axes."""
         return self.kind.n_axes
@@ -277,7 +337,11 @@ class RigidBody:
         return np.asarray(center, dtype=float) + self.body_coordinates @ np.asarray(axes, dtype=float)
 
     def generalized_forces(self, site_forces: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Force on the centre, F_R = sum_i f_i, and on each axis, F_k = sum_i x_ik f_i (3.8)."""
+        """Force on the centre, F_R = sum_i f_i, and on each axis, F_k = sum_i x_ik f_i (3.8).
+
+        For a planar body with massless sites off its plane, row 3 holds F_3, which
+        :meth:`RigidBodySet.generalized_forces` passes on to u_1 and u_2.
+        """
         site_forces = np.asarray(site_forces, dtype=float)
         return site_forces.sum(axis=0), self.body_coordinates.T @ site_forces
 
@@ -495,6 +559,10 @@ class RigidBodySet:
             self._coordinates_by_body_t = np.ascontiguousarray(np.swapaxes(self._coordinates_by_body, 1, 2))
         # Rotational moments in the body frame, I_k = sum_{j != k} lambda_j (2.13).
         self.moments_of_inertia = self.lambdas.sum(axis=1, keepdims=True) - self.lambdas
+        # Planar bodies with massless sites off their plane: u_3 = u_1 x u_2 enters their positions.
+        off_plane = np.zeros(len(bodies), dtype=bool)
+        np.logical_or.at(off_plane, self.site_body, self.body_coordinates[:, 2] != 0.0)
+        self.off_plane_bodies = np.flatnonzero(off_plane & (self.n_axes == 2))
         for array in (
             self.site_start,
             self.site_body,
@@ -505,6 +573,7 @@ class RigidBodySet:
             self.dynamical,
             self.n_axes,
             self.moments_of_inertia,
+            self.off_plane_bodies,
         ):
             array.setflags(write=False)
 
@@ -525,20 +594,55 @@ class RigidBodySet:
         return np.add.reduceat(values, self.site_start, axis=0)
 
     def site_positions(self, centers: NDArray, axes: NDArray) -> NDArray[np.float64]:
-        """Site positions r_i = R + sum_k x_ik u_k (2.14), shape (n_sites, 3), nm."""
+        """Site positions r_i = R + sum_k x_ik u_k (2.14), shape (n_sites, 3), nm.
+
+        For planar bodies with massless sites off their plane, u_3 is taken as u_1 x u_2 (not the
+        third row given), so that every site is a function of the dynamical axes alone.
+        """
+        if self.off_plane_bodies.size:
+            axes = axes.copy()
+            off = self.off_plane_bodies
+            axes[off, 2] = cross(axes[off, 0], axes[off, 1])
+        return self._combine(centers, axes)
+
+    def _combine(self, centers: NDArray, axes: NDArray) -> NDArray[np.float64]:
         if self._sites_per_body is not None:
             return (centers[:, None, :] + self._coordinates_by_body @ axes).reshape(-1, 3)
         return centers[self.site_body] + (self.body_coordinates[:, None, :] @ axes[self.site_body])[:, 0]
 
     def site_velocities(self, center_velocities: NDArray, axes_velocity: NDArray) -> NDArray[np.float64]:
-        """Site velocities v_i = R-dot + sum_k x_ik u_k-dot, shape (n_sites, 3), nm/ps."""
-        return self.site_positions(center_velocities, axes_velocity)
+        """Site velocities v_i = R-dot + sum_k x_ik u_k-dot, shape (n_sites, 3), nm/ps.
 
-    def generalized_forces(self, site_forces: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        ``axes_velocity`` must hold the completed rates (u_3-dot of a planar body included).
+        """
+        return self._combine(center_velocities, axes_velocity)
+
+    def generalized_forces(
+        self, site_forces: NDArray, axes: NDArray | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """F_R = sum_i f_i, shape (n_bodies, 3), and F_k = sum_i x_ik f_i (3.8), shape (n_bodies, 3, 3).
 
-        Rows of F for non-dynamical axes vanish because their body coordinates do.
+        Rows of F for non-dynamical axes vanish because their body coordinates do, except for
+        planar bodies with massless sites off their plane: there F_3 is passed to the dynamical
+        axes by the chain rule through u_3 = u_1 x u_2, F_1 += u_2 x F_3, F_2 += F_3 x u_1, and
+        row 3 is set to zero. That needs ``axes`` (n_bodies, 3, 3), the axes at which the site
+        forces were computed; without it such bodies raise ValueError.
         """
+        center_forces, axis_forces = self._generalized_forces(site_forces)
+        off = self.off_plane_bodies
+        if off.size:
+            if axes is None:
+                raise ValueError(
+                    "bodies with massless sites off their plane need the axes to map their forces; "
+                    "call generalized_forces(site_forces, axes)"
+                )
+            normal_force = axis_forces[off, 2].copy()
+            axis_forces[off, 0] += cross(axes[off, 1], normal_force)
+            axis_forces[off, 1] += cross(normal_force, axes[off, 0])
+            axis_forces[off, 2] = 0.0
+        return center_forces, axis_forces
+
+    def _generalized_forces(self, site_forces: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         if self._sites_per_body is not None:
             by_body = site_forces.reshape(self.n_bodies, self._sites_per_body, 3)
             center_forces = by_body[:, 0].copy()

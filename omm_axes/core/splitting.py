@@ -508,7 +508,7 @@ def generalized_forces_from_sites(
     """Adapt site positions (n_sites, 3) nm -> site forces (n_sites, 3) kJ/mol/nm to (3.8)."""
 
     def evaluate(centers: NDArray, axes: NDArray) -> tuple[NDArray, NDArray]:
-        return bodies.generalized_forces(site_forces(bodies.site_positions(centers, axes)))
+        return bodies.generalized_forces(site_forces(bodies.site_positions(centers, axes)), axes)
 
     return evaluate
 

@@ -205,9 +205,16 @@ class OpenMMForces:
 
     Notes
     -----
-    Virtual sites are not recomputed from their parents by ``setPositions``, and OpenMM moves the
-    force on a virtual site onto its parent particles; give them positions consistent with their
-    definitions (``context.computeVirtualSites()``) or leave them out of rigid-body Systems.
+    Virtual sites. ``setPositions`` does not recompute virtual sites from their parents: the
+    positions given are used as they are, so they must put each virtual site where its definition
+    does (the rigid bodies of :func:`~omm_axes.openmm.system.bodies_from_system` do). OpenMM adds
+    the force on a virtual site to its parents by the chain rule of its definition (every
+    platform's ``distributeForces``, e.g. ``ReferenceVirtualSites.cpp``) and still returns the
+    undistributed force in the virtual site's own row of ``getForces`` (measured with OpenMM 8.6.1:
+    rows of several hundred kJ/mol/nm for TIP4P-Ew's M sites). The parents' rows are then the
+    complete gradient of the energy as a function of the massive particles alone; the backend sets
+    the virtual sites' rows to zero, so that any sum over all sites (a body's generalized forces)
+    counts each force once.
 
     Examples
     --------
@@ -241,9 +248,14 @@ class OpenMMForces:
                     f"system has {system.getNumParticles()} particles but the context's System has {n_context}"
                 )
             self._context = context
-        self._n_sites = int(self._context.getSystem().getNumParticles())
+        context_system = self._context.getSystem()
+        self._n_sites = int(context_system.getNumParticles())
         if self._n_sites == 0:
             raise ValueError("the OpenMM System has no particles")
+        self._virtual_sites = np.array(
+            [i for i in range(self._n_sites) if context_system.isVirtualSite(i)], dtype=np.intp
+        )
+        self._virtual_sites.setflags(write=False)
         self._platform_name = self._context.getPlatform().getName()
 
     @staticmethod
@@ -283,6 +295,11 @@ class OpenMMForces:
     def n_sites(self) -> int:
         """Number of sites (particles of the System)."""
         return self._n_sites
+
+    @property
+    def virtual_sites(self) -> NDArray[np.intp]:
+        """Indices of the System's virtual sites, whose force rows are returned as zero (see Notes)."""
+        return self._virtual_sites
 
     @property
     def platform_name(self) -> str:
@@ -332,7 +349,8 @@ class OpenMMForces:
         energy : float
             Potential energy in kJ/mol.
         forces : ndarray, shape=(n_sites, 3), dtype=float64
-            Site forces in kJ/mol/nm; a new array on every call.
+            Site forces in kJ/mol/nm; a new array on every call. Rows of virtual sites are zero,
+            their forces being in their parents' rows (see Notes).
 
         Raises
         ------
@@ -345,6 +363,8 @@ class OpenMMForces:
         state = context.getState(forces=True, energy=True)
         forces = np.empty((self._n_sites, 3), dtype=np.float64)
         _read_forces(state, forces)
+        if self._virtual_sites.size:
+            forces[self._virtual_sites] = 0.0  # already distributed to their parents
         # The wrapper builds this Quantity in kJ/mol, so its value needs no conversion.
         energy = float(state.getPotentialEnergy()._value)
         return energy, forces
@@ -356,4 +376,6 @@ class OpenMMForces:
         context.setPositions(positions)
         forces = np.empty((self._n_sites, 3), dtype=np.float64)
         _read_forces(context.getState(forces=True), forces)
+        if self._virtual_sites.size:
+            forces[self._virtual_sites] = 0.0  # already distributed to their parents
         return forces

@@ -7,6 +7,16 @@ same constraints; such shapes are achiral) share one shape, computed once. Parti
 cluster are free point masses. Explicit groups of particles can be given instead; their shape is
 the positions given, with every constraint inside the group made exact in the same way.
 
+Virtual sites (``TwoParticleAverageSite``, ``ThreeParticleAverageSite``, ``OutOfPlaneSite``,
+``LocalCoordinatesSite``) whose parents all lie in one body become massless body-fixed sites of
+that body (:meth:`~omm_axes.core.rigidbody.RigidBody.with_massless_sites`), placed after its
+massive sites: the principal frame comes from the massive sites alone, and each virtual site's
+body coordinates from its definition evaluated at the body's rigid shape, so that the body puts
+it exactly where OpenMM's ``computeVirtualSites`` would. A virtual site may have virtual parents
+(its body is theirs). Each of these definitions is unchanged by rigid motions when its weights
+allow it: average sites need weights that add to 1 (OpenMM already demands that of the origin
+weights of a local-coordinates site, and x and y weights that add to 0).
+
 What is refused, before any constraint solver sees the System (one-line ValueError naming the
 particles):
 
@@ -16,7 +26,10 @@ particles):
   is free, so it is not a rigid body (list it in explicit groups to move it as a rigid rod);
 * a cluster that its constraints do not make rigid (:func:`~omm_axes.core.rigidbody.check_rigid`,
   which accepts planar clusters held by all pair distances, or more generally by trilateration);
-* shapes that :meth:`~omm_axes.core.rigidbody.RigidBody.from_sites` refuses (nearly linear).
+* shapes that :meth:`~omm_axes.core.rigidbody.RigidBody.from_sites` refuses (nearly linear);
+* a virtual site whose parents span several bodies or free particles, of another kind
+  (``SymmetrySite``), with weights a rigid motion would not carry along, in a constraint, with a
+  mass, or off the line of a linear body.
 """
 
 from __future__ import annotations
@@ -32,7 +45,13 @@ from scipy.sparse.csgraph import connected_components
 
 from omm_axes.core.rigidbody import RigidBody, check_rigid, rigidity_matrix, spanned_dimension
 
-__all__ = ["SystemBodies", "bodies_from_system", "constrained_shape"]
+__all__ = [
+    "SystemBodies",
+    "VirtualSiteDefinition",
+    "bodies_from_system",
+    "constrained_shape",
+    "virtual_site_definitions",
+]
 
 
 @dataclass(frozen=True)
@@ -125,19 +144,117 @@ def _gauss_newton(shape: NDArray, pairs: NDArray, distances: NDArray, tolerance:
     raise ValueError("the constraint distances of a cluster cannot all be satisfied; check the System's constraints")
 
 
-def _particle_masses(system) -> NDArray:
+def _particle_masses(system, virtual: NDArray) -> NDArray:
     import openmm.unit as unit
 
     masses = np.array([system.getParticleMass(i).value_in_unit(unit.dalton) for i in range(system.getNumParticles())])
-    virtual = [i for i in range(system.getNumParticles()) if system.isVirtualSite(i)]
-    if virtual:
-        raise ValueError(f"particles {virtual[:10]} are virtual sites, which are not supported; remove them")
+    heavy = virtual[masses[virtual] != 0] if virtual.size else virtual
+    if heavy.size:
+        raise ValueError(
+            f"virtual site {int(heavy[0])} has mass {masses[heavy[0]]} dalton; OpenMM requires virtual sites to be "
+            "massless: set its mass to 0"
+        )
     massless = np.flatnonzero(masses <= 0)
+    massless = massless[~np.isin(massless, virtual)]
     if massless.size:
         raise ValueError(
             f"particles {massless[:10].tolist()} have zero mass (fixed particles are not supported); give them a mass"
         )
     return masses
+
+
+@dataclass(frozen=True)
+class VirtualSiteDefinition:
+    """One OpenMM virtual site as this package evaluates it: r = sum_j w_j r_j (+ the site's frame terms).
+
+    Attributes
+    ----------
+    particle : int
+        The virtual site's particle index.
+    kind : str
+        The OpenMM class name.
+    parents : tuple of int
+        Particles it is defined by.
+    parameters : tuple of float
+        Weights (and local position) in OpenMM's order, for comparing definitions.
+    """
+
+    particle: int
+    kind: str
+    parents: tuple[int, ...]
+    parameters: tuple[float, ...]
+
+    def position(self, parent_positions: NDArray) -> NDArray[np.float64]:
+        """The site's position from its parents' (shape (n_parents, 3), nm), as OpenMM computes it.
+
+        Two/three-particle averages: sum_j w_j r_j. Out of plane: r_1 + w12 r_12 + w13 r_13 +
+        wcross (r_12 x r_13) with r_1j = r_j - r_1. Local coordinates: origin sum_j o_j r_j, axes
+        x = sum_j x_j r_j and y = sum_j y_j r_j, z = x x y; then x and z normalized, y = z x x, and
+        r = origin + p_1 x + p_2 y + p_3 z.
+        """
+        p = np.asarray(parent_positions, dtype=float)
+        w = np.asarray(self.parameters)
+        if self.kind in ("TwoParticleAverageSite", "ThreeParticleAverageSite"):
+            return w @ p
+        if self.kind == "OutOfPlaneSite":
+            r12, r13 = p[1] - p[0], p[2] - p[0]
+            return p[0] + w[0] * r12 + w[1] * r13 + w[2] * np.cross(r12, r13)
+        n = len(p)
+        origin, x_weights, y_weights, local = w[:n], w[n : 2 * n], w[2 * n : 3 * n], w[3 * n :]
+        x_dir, y_dir = x_weights @ p, y_weights @ p
+        z_dir = np.cross(x_dir, y_dir)
+        x_dir = x_dir / np.linalg.norm(x_dir)
+        z_dir = z_dir / np.linalg.norm(z_dir)
+        y_dir = np.cross(z_dir, x_dir)
+        return origin @ p + local[0] * x_dir + local[1] * y_dir + local[2] * z_dir
+
+
+#: Weights of an average site must add to 1 within this for the site to move with its body.
+_WEIGHT_SUM_TOLERANCE = 1e-9
+
+
+def virtual_site_definitions(system) -> list[VirtualSiteDefinition]:
+    """The virtual sites of ``system`` in particle order, refusing those a rigid motion does not carry.
+
+    Raises
+    ------
+    ValueError
+        For a kind other than the four body-fixed ones (``SymmetrySite``), and average sites whose
+        weights do not add to 1 (a translation would move them differently from their parents).
+    """
+    import openmm
+
+    definitions = []
+    for i in range(system.getNumParticles()):
+        if not system.isVirtualSite(i):
+            continue
+        site = system.getVirtualSite(i)
+        kind = type(site).__name__
+        parents = tuple(site.getParticle(j) for j in range(site.getNumParticles()))
+        if isinstance(site, openmm.TwoParticleAverageSite | openmm.ThreeParticleAverageSite):
+            parameters: tuple[float, ...] = tuple(site.getWeight(j) for j in range(len(parents)))
+            if abs(sum(parameters) - 1.0) > _WEIGHT_SUM_TOLERANCE:
+                raise ValueError(
+                    f"virtual site {i} ({kind}) has weights {list(parameters)} adding to {sum(parameters):.12g}, "
+                    "not 1, so it does not move with its parents as a rigid body; make its weights add to 1"
+                )
+        elif isinstance(site, openmm.OutOfPlaneSite):
+            parameters = (site.getWeight12(), site.getWeight13(), site.getWeightCross())
+        elif isinstance(site, openmm.LocalCoordinatesSite):
+            local = site.getLocalPosition().value_in_unit(openmm.unit.nanometer)
+            parameters = (
+                *site.getOriginWeights(),
+                *site.getXWeights(),
+                *site.getYWeights(),
+                *(float(v) for v in local),
+            )
+        else:
+            raise ValueError(
+                f"virtual site {i} is a {kind}, which is not fixed in a rigid body; only TwoParticleAverageSite, "
+                "ThreeParticleAverageSite, OutOfPlaneSite and LocalCoordinatesSite are supported"
+            )
+        definitions.append(VirtualSiteDefinition(i, kind, parents, tuple(float(v) for v in parameters)))
+    return definitions
 
 
 def _degenerate_triangle(pairs: NDArray, distances: NDArray) -> tuple[list[int], list[float]] | None:
@@ -170,25 +287,31 @@ def bodies_from_system(system, positions: Any, groups: Sequence[Sequence[int]] |
     ----------
     system : openmm.System
     positions : ndarray, shape=(n_particles, 3)
-        Current positions (nm); they fix the handedness of each shape.
+        Current positions (nm); they fix the handedness of each shape (virtual sites' positions
+        are not used: their definitions place them).
     groups : sequence of sequences of int, optional
         Explicit rigid groups of particles; the others are free point masses. Without it,
         bodies are the clusters of constrained particles. A group's shape is its positions
-        with the constraints inside the group made exact (:func:`constrained_shape`).
+        with the constraints inside the group made exact (:func:`constrained_shape`). Virtual
+        sites join the body of their parents whether or not a group lists them.
 
     Raises
     ------
     ValueError
         For a cluster that is not rigid, a straight chain held by bond constraints only, a
         constrained triangle that only a straight triangle fits, a nearly linear shape (the
-        message names the particles), overlapping or out-of-range groups, massless particles and
-        virtual sites.
+        message names the particles), overlapping or out-of-range groups, massless particles that
+        are not virtual sites, and virtual sites that cannot be body-fixed (see the module docstring).
     """
     import openmm
 
     n_particles = system.getNumParticles()
     positions = np.asarray(positions, dtype=float).reshape(n_particles, 3)
-    masses = _particle_masses(system)
+    definitions = virtual_site_definitions(system)
+    virtual = np.array([d.particle for d in definitions], dtype=np.int64)
+    is_virtual = np.zeros(n_particles, dtype=bool)
+    is_virtual[virtual] = True
+    masses = _particle_masses(system, virtual)
     # One constraint at a time: a list of them all (with a Quantity each) costs tens of MB at 10^4 molecules.
     n_constraints = system.getNumConstraints()
     pairs = np.empty((n_constraints, 2), dtype=np.int64)
@@ -197,12 +320,20 @@ def bodies_from_system(system, positions: Any, groups: Sequence[Sequence[int]] |
         i, j, distance = system.getConstraintParameters(k)
         pairs[k] = i, j
         distances[k] = distance.value_in_unit(openmm.unit.nanometer)
+    if n_constraints and np.any(is_virtual[pairs]):
+        k = int(np.flatnonzero(is_virtual[pairs].any(axis=1))[0])
+        site = int(pairs[k][is_virtual[pairs[k]]][0])
+        raise ValueError(
+            f"virtual site {site} is in the constraint between particles {pairs[k][0]} and {pairs[k][1]}; "
+            "a virtual site is placed by its definition: remove the constraint"
+        )
 
     if groups is None:
         graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n_particles, n_particles))
         _, labels = connected_components(graph, directed=False)
         members = np.argsort(labels, kind="stable")
         clusters = np.split(members, np.flatnonzero(np.diff(labels[members])) + 1)
+        clusters = [cluster for cluster in clusters if not is_virtual[cluster[0]]]
     else:
         clusters = [np.asarray(group, dtype=np.int64) for group in groups]
         flat = np.concatenate(clusters) if clusters else np.array([], dtype=np.int64)
@@ -210,13 +341,15 @@ def bodies_from_system(system, positions: Any, groups: Sequence[Sequence[int]] |
             raise ValueError(f"group particle indices must lie in 0..{n_particles - 1}")
         if np.unique(flat).size != flat.size:
             raise ValueError("a particle appears in more than one rigid group; groups must not overlap")
-        covered = np.zeros(n_particles, dtype=bool)
+        listed_virtual = {int(i): g for g, group in enumerate(clusters) for i in group if is_virtual[i]}
+        clusters = [group[~is_virtual[group]] for group in clusters]
+        covered = is_virtual.copy()
         covered[flat] = True
-        clusters += [np.array([i]) for i in np.flatnonzero(~covered)]
+        clusters = [group for group in clusters if group.size] + [np.array([i]) for i in np.flatnonzero(~covered)]
     clusters.sort(key=lambda c: int(c.min()))
 
     # Constraints of each cluster, in local indices.
-    cluster_of = np.empty(n_particles, dtype=np.int64)
+    cluster_of = np.full(n_particles, -1, dtype=np.int64)
     local_index = np.empty(n_particles, dtype=np.int64)
     for c, cluster in enumerate(clusters):
         cluster_of[cluster] = c
@@ -230,21 +363,43 @@ def bodies_from_system(system, positions: Any, groups: Sequence[Sequence[int]] |
     by_cluster = np.argsort(constraint_cluster, kind="stable")
     bounds = np.searchsorted(constraint_cluster[by_cluster], np.arange(len(clusters) + 1))
 
+    carried = _virtual_sites_by_cluster(definitions, cluster_of, [cluster.size for cluster in clusters])
+    if groups is not None:
+        for site, group in listed_virtual.items():
+            owner = cluster_of[site]
+            if not np.isin(np.asarray(groups[group], dtype=np.int64), clusters[owner]).any():
+                raise ValueError(
+                    f"virtual site {site} is listed in rigid group {group} but its parents lie in another body; "
+                    "list it with its parents or leave it out (it joins its parents' body)"
+                )
+
     shapes: dict[tuple, tuple[RigidBody, bool]] = {}
     bodies = []
+    order_parts = []
     all_independent = True
     for c, cluster in enumerate(clusters):
+        sites_of = carried.get(c, [])
+        order_parts.append(np.concatenate([cluster, [d.particle for d in sites_of]]).astype(np.int64))
         if cluster.size == 1:
             bodies.append(RigidBody.point_mass(masses[cluster[0]]))
             continue
         mine = by_cluster[bounds[c] : bounds[c + 1]]
         local = local_index[pairs[mine]]
-        key = (tuple(np.round(masses[cluster], 12)), tuple(map(tuple, local)), tuple(np.round(distances[mine], 12)))
+        for k, definition in enumerate(sites_of):
+            local_index[definition.particle] = cluster.size + k
+        key = (
+            tuple(np.round(masses[cluster], 12)),
+            tuple(map(tuple, local)),
+            tuple(np.round(distances[mine], 12)),
+            tuple((d.kind, tuple(int(local_index[p]) for p in d.parents), d.parameters) for d in sites_of),
+        )
         # Shapes with at most three sites are achiral, so identical clusters can share one.
         shareable = groups is None and cluster.size <= 3
         shared = shapes.get(key) if shareable else None
         if shared is None:
             shared = _cluster_body(masses[cluster], positions[cluster], local, distances[mine], cluster, groups)
+            if sites_of:
+                shared = (_with_virtual_sites(shared[0], cluster, sites_of, local_index), shared[1])
             if shareable:
                 shapes[key] = shared
         body, independent = shared
@@ -252,8 +407,50 @@ def bodies_from_system(system, positions: Any, groups: Sequence[Sequence[int]] |
         bodies.append(body)
 
     removed = 3 if any(isinstance(f, openmm.CMMotionRemover) for f in system.getForces()) else 0
-    order = np.concatenate(clusters).astype(np.int64)
+    order = np.concatenate(order_parts).astype(np.int64)
     return SystemBodies(bodies, order, n_particles, removed, all_independent)
+
+
+def _virtual_sites_by_cluster(
+    definitions: list[VirtualSiteDefinition], cluster_of: NDArray, cluster_sizes: list[int]
+) -> dict[int, list[VirtualSiteDefinition]]:
+    """The virtual sites each body carries, in an order where parents come first; sets ``cluster_of`` for them."""
+    pending = list(definitions)
+    carried: dict[int, list[VirtualSiteDefinition]] = {}
+    while pending:
+        waiting = []
+        for definition in pending:
+            owners = cluster_of[list(definition.parents)]
+            if np.any(owners < 0):  # a virtual parent not placed yet
+                waiting.append(definition)
+                continue
+            if np.unique(owners).size > 1 or cluster_sizes[owners[0]] < 2:
+                what = "several bodies or free particles" if np.unique(owners).size > 1 else "a free particle"
+                raise ValueError(
+                    f"virtual site {definition.particle} ({definition.kind}) has parents {list(definition.parents)} "
+                    f"in {what}, so no rigid body carries it; constrain its parents into one rigid molecule"
+                )
+            cluster_of[definition.particle] = owners[0]
+            carried.setdefault(int(owners[0]), []).append(definition)
+        if len(waiting) == len(pending):
+            raise ValueError(f"virtual sites {[d.particle for d in waiting][:10]} depend on each other in a cycle")
+        pending = waiting
+    return carried
+
+
+def _with_virtual_sites(
+    body: RigidBody, cluster: NDArray, sites_of: list[VirtualSiteDefinition], local_index: NDArray
+) -> RigidBody:
+    """``body`` with its virtual sites appended, each placed by its definition at the body's rigid shape."""
+    shape = list(body.site_positions(body.center, body.axes))
+    for definition in sites_of:
+        shape.append(definition.position(np.array([shape[local_index[p]] for p in definition.parents])))
+    try:
+        return body.with_massless_sites(np.array(shape[cluster.size :]))
+    except ValueError as error:
+        raise ValueError(
+            f"virtual sites {[d.particle for d in sites_of]} of particles {cluster.tolist()}: {error}"
+        ) from None
 
 
 def _cluster_body(
