@@ -56,7 +56,11 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--cutoff", type=float, default=0.9, help="Lennard-Jones cutoff, nm (default 0.9)")
     run.add_argument("--switch-distance", type=float, default=0.6, help="switching starts here, nm; <= 0: none")
     run.add_argument("--image-sum", action="store_true", help="numpy platform: sum all periodic images (any cutoff)")
-    run.add_argument("--platform", default="numpy", help="numpy (double-precision NumPy forces) or an OpenMM platform")
+    run.add_argument(
+        "--platform",
+        help="numpy (double-precision NumPy forces; the default for propane) or an OpenMM platform (CPU: the "
+        "default with --system)",
+    )
     run.add_argument("--integrator", default="paper", help="paper, rk5, rk4, or verlet (OpenMM, with constraints)")
     run.add_argument("--form", help="lagrangian (default) or hamiltonian; not with --integrator verlet")
     run.add_argument(
@@ -92,6 +96,24 @@ def _parser() -> argparse.ArgumentParser:
         help="continue a run with checkpoints from its in-progress folder OUTPUT.partial-<random> (the one printed "
         "at its start), with its settings, from its last checkpoint; the result is that of an uninterrupted run",
     )
+    run.add_argument("--system", type=Path, help="run this System (OpenMM XML from XmlSerializer) instead of propane")
+    run.add_argument("--state", type=Path, help="with --system: the start (a State's XML: positions, box, velocities)")
+    run.add_argument("--pdb", type=Path, help="with --system: a PDB of the same atoms, for the trajectory's names")
+    water = commands.add_parser("water", help="NVE run of a box of rigid water built with Modeller (PME)")
+    water.add_argument(
+        "--model", default="tip4pew", help="an openmm.app water model: tip3p, spce, tip4pew, opc, tip5p, ..."
+    )
+    water.add_argument("--molecules", type=_positive_int, default=216, help="water molecules (default 216)")
+    water.add_argument("--ion-pairs", type=int, default=0, help="Na+/Cl- pairs added (default 0)")
+    water.add_argument("--temperature", type=float, default=300.0, help="initial temperature, K (default 300)")
+    water.add_argument("--seed", type=int, default=0, help="random seed of the velocities")
+    water.add_argument("--platform", default="CPU", help="OpenMM platform (default CPU)")
+    water.add_argument("--integrator", default="paper", help="paper, splitting, rk5, rk4, or verlet (with SETTLE)")
+    water.add_argument("--timestep", type=float, default=1.0, help="timestep, fs (default 1.0)")
+    water.add_argument("--steps", type=_positive_int, default=1000, help="number of steps (default 1000)")
+    water.add_argument("--report-interval", type=_positive_int, default=10, help="steps between reports and frames")
+    water.add_argument("--output", type=Path, help="write the run's files here, as omm-axes run --output does")
+    water.set_defaults(handler=_water)
     bench = commands.add_parser("bench", help="steps/s of this integrator beside OpenMM's, interleaved, in one run")
     bench.add_argument("--molecules", type=_positive_int, nargs="+", default=[16, 250, 2000, 8192])
     bench.add_argument("--contenders", nargs="+", default=["force", "verlet", "paper", "rk5", "rk4", "numpy"])
@@ -147,8 +169,27 @@ def _notice(line: str) -> None:
 #: Options of ``run`` that a resumed run takes from its folder instead.
 _SETTING_OPTIONS = (
     "cells temperature density seed cutoff switch_distance image_sum platform integrator form no_correction "
-    "timestep start_timestep steps report_interval output checkpoint_interval"
+    "timestep start_timestep steps report_interval output checkpoint_interval system state pdb"
 ).split()
+
+
+def _water(args: argparse.Namespace) -> int:
+    from omm_axes.app.runs import PropaneRun, run_propane
+
+    settings = PropaneRun(
+        temperature=args.temperature,
+        seed=args.seed,
+        platform=args.platform,
+        integrator=args.integrator,
+        timestep_fs=args.timestep,
+        steps=args.steps,
+        report_interval=args.report_interval,
+        water=args.model,
+        molecules=args.molecules,
+        ion_pairs=args.ion_pairs,
+    )
+    result = run_propane(settings, args.output, progress=_progress_printer(sys.stderr), notify=_notice)
+    return _report(result, result.folder)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -170,6 +211,7 @@ def _run(args: argparse.Namespace) -> int:
         )
     if args.checkpoint_interval is not None and args.output is None:
         raise ValueError("--checkpoint-interval saves into the output folder: give --output too")
+    platform = args.platform or ("CPU" if args.system is not None else "numpy")
     settings = PropaneRun(
         cells=args.cells,
         temperature=args.temperature,
@@ -178,7 +220,7 @@ def _run(args: argparse.Namespace) -> int:
         cutoff=args.cutoff,
         switch_distance=args.switch_distance if args.switch_distance > 0 else None,
         image_sum=args.image_sum,
-        platform=args.platform,
+        platform=platform,
         integrator=args.integrator,
         form=args.form or "lagrangian",
         correction=None if args.no_correction else "paper",
@@ -187,6 +229,9 @@ def _run(args: argparse.Namespace) -> int:
         steps=args.steps,
         report_interval=args.report_interval,
         checkpoint_interval=args.checkpoint_interval,
+        system=None if args.system is None else str(args.system.absolute()),
+        state=None if args.state is None else str(args.state.absolute()),
+        pdb=None if args.pdb is None else str(args.pdb.absolute()),
     )
     result = run_propane(settings, args.output, progress=_progress_printer(sys.stderr), notify=_notice)
     return _report(result, result.folder)
@@ -199,9 +244,16 @@ def _report(result, folder: Path | None) -> int:
     s, stats, found, paper = result.settings, result.statistics, result.diagnostics, result.extra["paper"]
     switch = "none" if s.switch_distance is None else f"{s.switch_distance} nm"
     integrator = "OpenMM VerletIntegrator + constraints" if s.integrator == "verlet" else f"{s.integrator} ({s.form})"
+    if s.user_system:
+        what = f"{Path(s.system).name}" if s.system is not None else f"{s.water} water"
+        first = f"{what}: {result.molecules} molecules (rigid bodies and free particles), forces of the System"
+    else:
+        first = (
+            f"propane: {result.molecules} molecules, T0 = {s.temperature} K, cutoff {s.cutoff} nm, switch {switch}"
+            + (", image sum" if s.image_sum else "")
+        )
     lines = [
-        f"propane: {result.molecules} molecules, T0 = {s.temperature} K, cutoff {s.cutoff} nm, switch {switch}"
-        + (", image sum" if s.image_sum else ""),
+        first,
         f"{integrator}, dt = {s.timestep_fs} fs, {s.steps} steps = {result.times[-1]:.4f} ps, "
         f"platform {s.platform} ({result.extra['precision']} precision)",
         f"  energy variation 100*(max-min)/|mean|       {stats['energy_variation_percent']:.3e} %"
@@ -210,7 +262,7 @@ def _report(result, folder: Path | None) -> int:
         f"  relative drift of E                         {stats['relative_drift_per_ps']:.3e} per ps",
     ]
     if s.integrator == "verlet":
-        lines.append(f"  max bond-length error (SETTLE)              {found['max_constraint_deviation']:.3e} nm")
+        lines.append(f"  max bond-length error (constraints)         {found['max_constraint_deviation']:.3e} nm")
     else:
         lines += [
             f"  max |u_i.u_j - delta_ij| stored             {found['max_constraint_deviation']:.3e}"

@@ -147,7 +147,8 @@ def leapfrog_start(context, timestep: float, tolerance: float) -> None:
     state = context.getState(getVelocities=True, getForces=True)
     system = context.getSystem()
     masses = np.array([system.getParticleMass(i)._value for i in range(system.getNumParticles())])[:, None]
-    acceleration = state.getForces(asNumpy=True)._value / masses
+    forces = state.getForces(asNumpy=True)._value
+    acceleration = np.divide(forces, masses, out=np.zeros_like(forces), where=masses > 0)  # virtual sites: none
     context.setVelocities(state.getVelocities(asNumpy=True)._value - 0.5 * timestep * acceleration)
     context.applyVelocityConstraints(tolerance)
 
@@ -447,9 +448,11 @@ class VerletEngine:
         # (the mass-weighted projection, as OpenMM's velocity constraints do) - the kinetic energy
         # OpenMM itself reports for VerletIntegrator, split in two.
         velocities = state.getVelocities(asNumpy=True)._value
-        velocities = (
-            velocities + 0.5 * self.timestep * state.getForces(asNumpy=True)._value / self.bodies.site_masses[:, None]
-        )
+        forces = state.getForces(asNumpy=True)._value
+        masses = self.bodies.site_masses[:, None]
+        velocities = velocities + 0.5 * self.timestep * np.divide(
+            forces, masses, out=np.zeros_like(forces), where=masses > 0
+        )  # massless virtual sites carry no velocity of their own
         _, _, center_velocities, axes_velocity = self.bodies.project_site_state(positions, velocities)
         rigid = self.bodies.site_velocities(center_velocities, axes_velocity)
         kinetic = 0.5 * float(self.bodies.site_masses @ np.sum(rigid**2, axis=1))

@@ -41,6 +41,7 @@ from omm_axes.app.engines import (
 )
 from omm_axes.app.output import LOCK_FILE, OutputFolder
 from omm_axes.app.trajectory import TrajectoryWriter
+from omm_axes.app.user_system import SystemBox, load_system_box, water_system_box
 from omm_axes.core.schemes import METHODS
 from omm_axes.models.propane import (
     DEFAULT_TEMPERATURE,
@@ -133,6 +134,12 @@ class PropaneRun:
     checkpoint_interval : int or None
         Steps between checkpoints of a run with an output folder (a multiple of
         ``report_interval``); None: none.
+    system, state, pdb : str or None
+        A user's System instead of propane: ``XmlSerializer`` files of the System and the start
+        State, and optionally a PDB for the trajectory's atom names
+        (:func:`~omm_axes.app.user_system.load_system_box`). The propane options do not apply.
+    water, molecules, ion_pairs : str or None, int, int
+        A water box of this model instead of propane (:func:`~omm_axes.app.user_system.water_system_box`).
     """
 
     cells: int = 2
@@ -153,9 +160,30 @@ class PropaneRun:
     steps: int = 1000
     report_interval: int = 10
     checkpoint_interval: int | None = None
+    system: str | None = None
+    state: str | None = None
+    pdb: str | None = None
+    water: str | None = None
+    molecules: int = 216
+    ion_pairs: int = 0
+
+    @property
+    def user_system(self) -> bool:
+        """Whether the run is of a given System or a water box rather than propane."""
+        return self.system is not None or self.water is not None
 
     def validate(self) -> None:
         """One-line ValueErrors for settings that cannot run, before anything is built."""
+        if self.system is not None and self.water is not None:
+            raise ValueError("--system and a water box exclude each other: give one")
+        if (self.system is None) != (self.state is None):
+            raise ValueError("--system and --state go together: give the System's XML and a State's XML")
+        if self.pdb is not None and self.system is None:
+            raise ValueError("--pdb names the atoms of a --system: give --system and --state too")
+        if self.user_system and self.platform == "numpy":
+            raise ValueError(
+                "a System runs with its own forces on an OpenMM platform: give --platform CPU (or another)"
+            )
         if self.steps < 1:
             raise ValueError(f"--steps must be at least 1, got {self.steps}")
         if self.report_interval < 1:
@@ -263,7 +291,7 @@ def paper_figures(settings: PropaneRun, molecules: int) -> dict[str, Any] | None
     The protocol: the paper scheme with its correction, the Table 1 model, NVE, and the size,
     length and timesteps of one of the tables.
     """
-    if settings.integrator != "paper" or settings.correction != "paper":
+    if settings.integrator != "paper" or settings.correction != "paper" or settings.user_system:
         return None
     if settings.density != PropaneModel().number_density or settings.outer_bond_length is not None:
         return None
@@ -318,9 +346,15 @@ class RunResult:
         }
 
 
-def _box(settings: PropaneRun) -> PropaneBox:
-    """The propane box of ``settings``, after checking that they can run (one-line ValueErrors)."""
+def _box(settings: PropaneRun) -> PropaneBox | SystemBox:
+    """The propane box (or System) of ``settings``, after checking that they can run (one-line ValueErrors)."""
     settings.validate()
+    if settings.system is not None and settings.state is not None:
+        return load_system_box(settings.system, settings.state, settings.pdb, settings.temperature, settings.seed)
+    if settings.water is not None:
+        return water_system_box(
+            settings.water, settings.molecules, settings.ion_pairs, settings.temperature, settings.seed
+        )
     model = PropaneModel(number_density=settings.density, outer_bond_length=settings.outer_bond_length)
     box = build_propane(settings.cells, settings.temperature, seed=settings.seed, model=model)
     half_edge = float(box.box.min()) / 2
@@ -455,13 +489,13 @@ def _read_rows(path: Path, size: int) -> list[dict[str, float]]:
 
 def _run(
     settings: PropaneRun,
-    box: PropaneBox,
+    box: PropaneBox | SystemBox,
     output: OutputFolder | None,
     progress,
     notify: Callable[[str], None] | None = None,
     checkpoint: dict[str, NDArray] | None = None,
 ) -> RunResult:
-    model = propane_model(box, settings)
+    model = propane_model(box, settings) if isinstance(box, PropaneBox) else box.run_model()
     engine = make_engine(settings, model)
     resumed: list[int] = []
     run_state: dict[str, Any] = {}

@@ -39,6 +39,10 @@ def _run(box, integrator) -> tuple[app.Simulation, np.ndarray]:
     simulation = app.Simulation(box.topology, box.system, integrator, openmm.Platform.getPlatformByName("Reference"))
     simulation.context.setPositions(box.positions)
     simulation.context.setVelocitiesToTemperature(300 * unit.kelvin, 5)
+    # Without net momentum: Verlet's CMMotionRemover would take it out at its first step (a jump in E).
+    velocities = simulation.context.getState(getVelocities=True).getVelocities(asNumpy=True)._value
+    masses = np.array([box.system.getParticleMass(i)._value for i in range(box.system.getNumParticles())])
+    simulation.context.setVelocities(velocities - masses @ velocities / masses.sum())
     energies = []
     for _ in range(STEPS):
         simulation.step(1)
