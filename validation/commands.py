@@ -12,7 +12,7 @@ from pathlib import Path
 
 from omm_axes.app.cli import make_output_folder
 
-__all__ = ["compare", "paper", "validate"]
+__all__ = ["compare", "paper", "validate", "validate_water"]
 
 
 def paper(commands) -> None:
@@ -35,6 +35,23 @@ def validate(commands) -> None:
     parser.add_argument("--reuse", action="store_true", help="reuse parts already in the output folder")
     parser.add_argument("--output", type=Path, default=Path("."), help="folder for report.md and its files")
     parser.set_defaults(handler=_run_validate)
+
+
+def validate_water(commands) -> None:
+    parser = commands.add_parser(
+        "validate-water", help="rigid water of every openmm.app model: largest stable steps, energy, O-O RDF"
+    )
+    parser.add_argument("--quick", action="store_true", help="30 molecules, two rungs of 40 steps")
+    parser.add_argument("--models", nargs="+", help="water models (default: all that OpenMM ships)")
+    parser.add_argument("--output", type=Path, default=Path("."), help="folder for water.json and water.md")
+    parser.set_defaults(handler=_run_water)
+
+
+def _run_water(args: argparse.Namespace) -> int:
+    from omm_axes_validation import water as part
+
+    make_output_folder(args.output)
+    return part.write(args.output, quick=args.quick, models=args.models)
 
 
 def _run_paper(args: argparse.Namespace) -> int:

@@ -128,7 +128,8 @@ def build_water_box(
     ion_pairs: int = 0,
     cutoff: Any = None,
     minimize: bool = True,
-    platform: str = "Reference",
+    max_iterations: int = 0,
+    platform: str = "CPU",
 ) -> WaterBox:
     """A cubic box of ``n_molecules`` rigid waters of ``model`` (and ``ion_pairs`` Na+/Cl- pairs) with PME.
 
@@ -146,6 +147,9 @@ def build_water_box(
         at most half the edge).
     minimize : bool
         Minimize the energy (``LocalEnergyMinimizer``, tolerance 10 kJ/mol/nm) with rigid water.
+    max_iterations : int
+        Iterations of the minimizer; 0: until converged (a few hundred iterations remove the close
+        contacts already).
     platform : str
         OpenMM platform of the minimization.
 
@@ -196,7 +200,7 @@ def build_water_box(
     context.setPositions(modeller.positions)
     context.computeVirtualSites()
     if minimize:
-        openmm.LocalEnergyMinimizer.minimize(context, 10.0)
+        openmm.LocalEnergyMinimizer.minimize(context, 10.0, int(max_iterations))
     context.computeVirtualSites()
     positions = context.getState(getPositions=True).getPositions(asNumpy=True).value_in_unit(unit.nanometer)
     residues = [residue.name for residue in modeller.topology.residues()]

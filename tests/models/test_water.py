@@ -22,7 +22,7 @@ QUICK = {"tip3p", "tip4pew", "tip5p"}
     params=[model if model in QUICK else pytest.param(model, marks=pytest.mark.slow) for model in MODELS],
 )
 def water_box(request):
-    return build_water_box(request.param, 30)
+    return build_water_box(request.param, 30, max_iterations=200)
 
 
 @pytest.fixture(scope="module")
