@@ -84,11 +84,9 @@ def _site_masses(traj: md.Trajectory, layout: _Layout, masses: Any) -> NDArray[n
             raise ValueError("the trajectory has no topology to take element masses from; pass masses=")
         atoms = list(traj.topology.atoms)
         values = np.array([atom.element.mass if atom.element is not None else 0.0 for atom in atoms])
-        missing = np.flatnonzero(~(values[layout.order] > 0))
-        if missing.size:
-            atom = atoms[int(layout.order[missing[0]])]
-            raise ValueError(f"atom {atom} has no element mass (virtual site or unknown element); pass masses=")
-        return values[layout.order]
+        site = values[layout.order]
+        _check_massless(site, layout, lambda s: f"atom {atoms[int(layout.order[s])]} has no element mass")
+        return site
     values = to_md_array(masses, "mass", "masses").reshape(-1)
     if values.size == traj.n_atoms:
         site = values[layout.order]
@@ -99,9 +97,27 @@ def _site_masses(traj: md.Trajectory, layout: _Layout, masses: Any) -> NDArray[n
             f"masses must have one value per atom ({traj.n_atoms}) or, for molecules of equal size, one per "
             f"molecule site; got {values.size}"
         )
-    if not np.all(np.isfinite(site) & (site > 0)):
-        raise ValueError("masses must be positive and finite")
+    if not np.all(np.isfinite(site) & (site >= 0)):
+        raise ValueError("masses must be positive and finite (zero for the virtual sites of a molecule)")
+    _check_massless(site, layout, lambda s: f"site {s} has mass 0")
     return site
+
+
+def _check_massless(site: NDArray, layout: _Layout, name: Any) -> None:
+    """Massless sites (virtual sites, elements "EP"/None) are accepted as the trailing sites of molecules
+    with at least two massive ones: they ride on their molecule's body (RigidBody.with_massless_sites)."""
+    bounds = np.append(layout.site_start, layout.n_sites)
+    for start, stop in zip(bounds[:-1], bounds[1:], strict=True):
+        massive = site[start:stop] > 0
+        n_massive = int(massive.sum())
+        if n_massive == massive.size:
+            continue
+        bad = int(start + np.flatnonzero(~massive)[0])
+        if n_massive < 2 or massive[n_massive:].any():
+            raise ValueError(
+                f"{name(bad)} (virtual site or unknown element): massless sites must follow at least two massive "
+                "sites of their molecule; pass masses="
+            )
 
 
 def _box_vectors(traj: md.Trajectory, frames: slice | NDArray) -> NDArray[np.float64] | None:
@@ -165,12 +181,12 @@ def _reference_sites(traj: md.Trajectory, layout: _Layout, reference: Any) -> ND
 
 def _rigid_bodies(reference_sites: NDArray, site_masses: NDArray, layout: _Layout) -> RigidBodySet:
     bounds = np.append(layout.site_start, layout.n_sites)
-    return RigidBodySet(
-        [
-            RigidBody.from_sites(site_masses[start:stop], reference_sites[start:stop])
-            for start, stop in zip(bounds[:-1], bounds[1:], strict=True)
-        ]
-    )
+    bodies = []
+    for start, stop in zip(bounds[:-1], bounds[1:], strict=True):
+        massive = start + int(np.count_nonzero(site_masses[start:stop] > 0))
+        body = RigidBody.from_sites(site_masses[start:massive], reference_sites[start:massive])
+        bodies.append(body.with_massless_sites(reference_sites[massive:stop]) if massive < stop else body)
+    return RigidBodySet(bodies)
 
 
 def _molecule_sum(values: NDArray, layout: _Layout) -> NDArray:

@@ -303,7 +303,10 @@ def compute_rigid_fit_residual(
     root-mean-square ``sqrt(sum_i m_i |r_i - R - Q x_i|^2 / sum_i m_i)``.  It is zero exactly when the
     molecule is a rigid copy of the reference, and unlike the site-site distances it is a single
     number per molecule in units of length.  For a molecule uniformly scaled by ``1 + s`` it is
-    ``|s| R_g``, with R_g the mass-weighted radius of gyration of the reference.
+    ``|s| R_g``, with R_g the mass-weighted radius of gyration of the reference. Massless (virtual)
+    sites take no part in the fit; the largest distance of one from its place in the fitted body is
+    a second term, and a molecule's residual is the larger of the two, so a virtual site off its
+    definition shows at its full distance.
 
     Parameters
     ----------
@@ -313,14 +316,18 @@ def compute_rigid_fit_residual(
     Returns
     -------
     residual : ndarray, shape=(n_frames,), dtype=float64
-        Maximum over molecules of the RMS residual, nm.
+        Maximum over molecules of the RMS residual (or of a virtual site's distance), nm.
     """
     layout, bodies = _rigid_setup(traj, masses, molecules, reference)
     residual = np.empty(traj.n_frames)
+    massless = bodies.site_masses == 0
     for frame, positions, centers, axes in _fitted_frames(traj, layout, bodies):
         misfit = positions - bodies.site_positions(centers, axes)
-        squared = np.add.reduceat(bodies.site_masses * np.einsum("sd,sd->s", misfit, misfit), layout.site_start)
+        distance2 = np.einsum("sd,sd->s", misfit, misfit)
+        squared = np.add.reduceat(bodies.site_masses * distance2, layout.site_start)
         residual[frame] = np.sqrt(squared / bodies.masses).max()
+        if massless.any():
+            residual[frame] = max(residual[frame], float(np.sqrt(distance2[massless].max())))
     return residual
 
 

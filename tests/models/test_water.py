@@ -88,3 +88,24 @@ def test_water_runs_rigid_with_exact_virtual_sites_and_conserves_energy(water_bo
     # scheme measured 0.5-1.2 times Verlet's range, the splitting scheme 0.99-1.0 times. Double-counted or
     # lost virtual-site forces make it orders of magnitude larger.
     assert np.ptp(energies) < 2 * np.ptp(verlet_energies)
+
+
+def test_checkpoint_of_a_water_run_continues_bit_identically(water_box):
+    """The shapes with their massless sites travel in the checkpoint (Reference platform)."""
+    box = water_box
+
+    def simulation() -> app.Simulation:
+        integrator = AxisIntegrator(1.0 * unit.femtoseconds, method="paper")
+        return app.Simulation(box.topology, box.system, integrator, openmm.Platform.getPlatformByName("Reference"))
+
+    first = simulation()
+    first.context.setPositions(box.positions)
+    first.context.setVelocitiesToTemperature(300 * unit.kelvin, 2)
+    first.step(3)
+    checkpoint = first.context.createCheckpoint()
+    first.step(3)
+    second = simulation()
+    second.context.loadCheckpoint(checkpoint)
+    second.step(3)
+    positions = [s.context.getState(getPositions=True).getPositions(asNumpy=True)._value for s in (first, second)]
+    np.testing.assert_array_equal(positions[0], positions[1])
