@@ -108,8 +108,12 @@ def _parser() -> argparse.ArgumentParser:
     water.add_argument("--temperature", type=float, default=300.0, help="initial temperature, K (default 300)")
     water.add_argument("--seed", type=int, default=0, help="random seed of the velocities")
     water.add_argument("--platform", default="CPU", help="OpenMM platform (default CPU)")
-    water.add_argument("--integrator", default="paper", help="paper, splitting, rk5, rk4, or verlet (with SETTLE)")
-    water.add_argument("--timestep", type=float, default=1.0, help="timestep, fs (default 1.0)")
+    water.add_argument(
+        "--integrator",
+        default="splitting",
+        help="splitting (default: stable to 4 fs on water), paper (to 1 fs), rk5, rk4, or verlet (with SETTLE)",
+    )
+    water.add_argument("--timestep", type=float, default=2.0, help="timestep, fs (default 2.0)")
     water.add_argument("--steps", type=_positive_int, default=1000, help="number of steps (default 1000)")
     water.add_argument("--report-interval", type=_positive_int, default=10, help="steps between reports and frames")
     water.add_argument("--output", type=Path, help="write the run's files here, as omm-axes run --output does")
