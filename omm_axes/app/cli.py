@@ -158,8 +158,8 @@ def _run(args: argparse.Namespace) -> int:
         defaults = vars(_parser().parse_args(["run"]))
         changed = [name for name in _SETTING_OPTIONS if getattr(args, name) != defaults[name]]
         if changed:
-            flags = ", ".join("--" + name.replace("_", "-") for name in changed)
-            raise ValueError(f"--resume takes the run's settings from its folder: drop {flags}")
+            dropped = ", ".join("--" + name.replace("_", "-") for name in changed)
+            raise ValueError(f"--resume takes the run's settings from its folder: drop {dropped}")
         result = resume_propane(args.resume, progress=_progress_printer(sys.stderr), notify=_notice)
         return _report(result, result.folder)
     if args.integrator == "verlet" and (args.form is not None or args.no_correction):

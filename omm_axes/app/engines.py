@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from omm_axes.core.checkpoint import DynamicsCheckpoint, SchemeHistory
+from omm_axes.core.correction import max_constraint_deviation
 from omm_axes.core.dynamics import AxisDynamics
 from omm_axes.core.rigidbody import RigidBody, RigidBodySet
 from omm_axes.forces import ForceBackend
@@ -152,7 +153,10 @@ def leapfrog_start(context, timestep: float, tolerance: float) -> None:
     context.applyVelocityConstraints(tolerance)
 
 
-def _row(engine, potential: float, translational: float, rotational: float, deviation: float) -> dict[str, float]:
+def _row(engine, potential: float, kinetic_parts: Mapping[str, float], deviation: float) -> dict[str, float]:
+    """One row of energies.csv; ``kinetic_parts`` has ``kinetic_translational`` and ``kinetic_rotational`` (kJ/mol)."""
+    translational = kinetic_parts["kinetic_translational"]
+    rotational = kinetic_parts["kinetic_rotational"]
     kinetic = translational + rotational
     return {
         "step": engine.step_count,
@@ -179,6 +183,11 @@ def _write_start(folder: Path, model: RunModel, timestep: float, positions: NDAr
     (folder / "state0.xml").write_text(openmm.XmlSerializer.serialize(state))
 
 
+def _stored_deviation(dynamics: AxisDynamics) -> float:
+    """max |u_i.u_j - delta_ij| of the stored state, the ``constraint_deviation`` of ``dynamics.diagnostics()``."""
+    return max_constraint_deviation(dynamics.state.axes, dynamics.form.pairs)
+
+
 def _axis_diagnostics(dynamics: AxisDynamics) -> dict[str, Any]:
     found = dynamics.diagnostics()
     keys = ("max_constraint_deviation", "max_constraint_deviation_before_correction", "force_evaluations")
@@ -188,7 +197,7 @@ def _axis_diagnostics(dynamics: AxisDynamics) -> dict[str, Any]:
 def dynamics_checkpoint_arrays(checkpoint: DynamicsCheckpoint) -> dict[str, NDArray]:
     """A :class:`~omm_axes.core.checkpoint.DynamicsCheckpoint` as arrays for :func:`numpy.savez` (exact)."""
     history = checkpoint.history
-    arrays = {
+    fields = {
         "time": np.float64(checkpoint.time),
         "step_count": np.int64(checkpoint.step_count),
         "state": np.asarray(checkpoint.state, dtype=np.float64),
@@ -204,6 +213,7 @@ def dynamics_checkpoint_arrays(checkpoint: DynamicsCheckpoint) -> dict[str, NDAr
         "form": np.str_(checkpoint.form),
         "timestep": np.float64(checkpoint.timestep),
     }
+    arrays = {key: np.asarray(value) for key, value in fields.items()}
     if history.nordsieck is not None:
         arrays["nordsieck"] = np.asarray(history.nordsieck, dtype=np.float64)
     return arrays
@@ -294,10 +304,7 @@ class NumpyEngine:
 
     def observe(self) -> dict[str, float]:
         energies = self.dynamics.energies()
-        deviation = self.dynamics.diagnostics()["constraint_deviation"]
-        return _row(
-            self, energies["potential"], energies["kinetic_translational"], energies["kinetic_rotational"], deviation
-        )
+        return _row(self, energies["potential"], energies, _stored_deviation(self.dynamics))
 
     def diagnostics(self) -> dict[str, Any]:
         return _axis_diagnostics(self.dynamics)
@@ -366,9 +373,7 @@ class AxisIntegratorEngine:
 
     def observe(self) -> dict[str, float]:
         potential = self.simulation.context.getState(getEnergy=True).getPotentialEnergy()._value
-        kinetic = self.integrator.kinetic_energies()
-        deviation = self.integrator.dynamics.diagnostics()["constraint_deviation"]
-        return _row(self, potential, kinetic["kinetic_translational"], kinetic["kinetic_rotational"], deviation)
+        return _row(self, potential, self.integrator.kinetic_energies(), _stored_deviation(self.integrator.dynamics))
 
     def diagnostics(self) -> dict[str, Any]:
         return _axis_diagnostics(self.integrator.dynamics)
@@ -459,7 +464,8 @@ class VerletEngine:
         if self.model.angle_error is not None:
             self.max_angle_error = max(self.max_angle_error, self.model.angle_error(positions))
         potential = state.getPotentialEnergy()._value
-        return _row(self, potential, translational, kinetic - translational, deviation)
+        kinetic_parts = {"kinetic_translational": translational, "kinetic_rotational": kinetic - translational}
+        return _row(self, potential, kinetic_parts, deviation)
 
     def diagnostics(self) -> dict[str, Any]:
         found: dict[str, Any] = {
@@ -474,7 +480,7 @@ class VerletEngine:
         _write_start(folder, self.model, self.timestep, *self.positions_velocities())
 
     def save_checkpoint(self) -> dict[str, NDArray]:
-        return {**_save_context(self.simulation), "max_angle_error": np.float64(self.max_angle_error)}
+        return {**_save_context(self.simulation), "max_angle_error": np.array(self.max_angle_error)}
 
     def load_checkpoint(self, arrays: Mapping[str, NDArray]) -> None:
         _load_context(self, arrays)

@@ -117,7 +117,7 @@ class OutputFolder:
             temporary = self.path(LOCK_FILE + ".tmp")
             temporary.write_text(settings_text)
             os.replace(temporary, path)
-        stream = open(path)  # noqa: SIM115 - held open for the lock until the run ends
+        stream = open(path)  # held open: the lock lasts until the run ends
         try:
             fcntl.flock(stream, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:

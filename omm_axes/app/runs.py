@@ -25,7 +25,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 from numpy.typing import NDArray
@@ -434,10 +434,10 @@ def _keep_if_resumable(folder: OutputFolder) -> None:
 def _save_checkpoint(folder: OutputFolder, engine: RunEngine, run: dict[str, Any]) -> None:
     """Write ``checkpoint.npz`` atomically: a temporary file, flushed to disk, then renamed over the old one."""
     arrays = {f"engine_{key}": value for key, value in engine.save_checkpoint().items()}
-    arrays["run"] = np.str_(json.dumps(run))
+    arrays["run"] = np.array(json.dumps(run))
     temporary = folder.path(CHECKPOINT_FILE + ".tmp")
     with open(temporary, "wb") as stream:
-        np.savez(stream, **arrays)
+        np.savez(stream, allow_pickle=False, **arrays)
         stream.flush()
         os.fsync(stream.fileno())
     os.replace(temporary, folder.path(CHECKPOINT_FILE))
@@ -451,6 +451,26 @@ def _read_rows(path: Path, size: int) -> list[dict[str, float]]:
         stream.truncate(size)
         rows = list(csv.DictReader(stream))
     return [{key: (int(value) if key == "step" else float(value)) for key, value in row.items()} for row in rows]
+
+
+@dataclass
+class _RunFiles:
+    """The open output of a run: the folder, energies.csv (a writer and its stream) and the trajectory."""
+
+    folder: OutputFolder
+    energies: csv.DictWriter
+    stream: TextIO
+    trajectory: TrajectoryWriter
+
+    def write(self, row: dict[str, float], positions: NDArray) -> None:
+        """One row of energies.csv and one trajectory frame."""
+        self.energies.writerow(row)
+        self.trajectory.write(positions)
+
+    def sizes(self) -> dict[str, int]:
+        """The bytes written so far to the trajectory and to energies.csv (flushed), for a checkpoint."""
+        self.stream.flush()
+        return {"dcd_bytes": self.trajectory.size(), "csv_bytes": os.fstat(self.stream.fileno()).st_size}
 
 
 def _run(
@@ -467,7 +487,7 @@ def _run(
     run_state: dict[str, Any] = {}
     rows: list[dict[str, float]] = []
     with contextlib.ExitStack() as files:
-        trajectory = writer = energies_stream = None
+        out: _RunFiles | None = None
         if checkpoint is not None:
             run_state = json.loads(str(checkpoint["run"]))
             engine.load_checkpoint({key[7:]: value for key, value in checkpoint.items() if key.startswith("engine_")})
@@ -492,14 +512,15 @@ def _run(
             if checkpoint is not None:
                 rows = _read_rows(energies_path, run_state["csv_bytes"])
             energies_stream = files.enter_context(open(energies_path, "a" if rows else "w", newline=""))
-            writer = csv.DictWriter(energies_stream, fieldnames=ENERGY_COLUMNS)
+            out = _RunFiles(
+                output, csv.DictWriter(energies_stream, fieldnames=ENERGY_COLUMNS), energies_stream, trajectory
+            )
             if checkpoint is None:
-                writer.writeheader()
+                out.energies.writeheader()
         if checkpoint is None:
             rows = [engine.observe()]
-            if writer is not None:
-                writer.writerow(rows[0])
-                trajectory.write(engine.positions_velocities()[0])
+            if out is not None:
+                out.write(rows[0], engine.positions_velocities()[0])
         first_step = engine.step_count
         start = time.perf_counter()
         stepping = 0.0  # time in the integrator alone, without sampling and output
@@ -509,19 +530,11 @@ def _run(
             engine.step(min(settings.report_interval, settings.steps - engine.step_count))
             stepping += time.perf_counter() - begin
             rows.append(engine.observe())
-            if writer is not None:
-                writer.writerow(rows[-1])
-                trajectory.write(engine.positions_velocities()[0])
+            if out is not None:
+                out.write(rows[-1], engine.positions_velocities()[0])
                 if interval is not None and engine.step_count % interval == 0 and engine.step_count < settings.steps:
-                    energies_stream.flush()
-                    run_state = {
-                        "step": engine.step_count,
-                        "frames": len(rows),
-                        "dcd_bytes": trajectory.size(),
-                        "csv_bytes": os.fstat(energies_stream.fileno()).st_size,
-                        "resumed": resumed,
-                    }
-                    _save_checkpoint(output, engine, run_state)
+                    run_state = {"step": engine.step_count, "frames": len(rows), **out.sizes(), "resumed": resumed}
+                    _save_checkpoint(out.folder, engine, run_state)
             if progress is not None:
                 progress(engine.step_count, settings.steps)
         wall = time.perf_counter() - start

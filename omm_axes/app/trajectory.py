@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import struct
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,8 +44,8 @@ def wrap_molecules(
     box = np.asarray(box, dtype=float)
     molecule = np.repeat(np.arange(len(molecule_sizes)), molecule_sizes)
     mass = np.bincount(molecule, weights=site_masses)
-    centers = np.stack([np.bincount(molecule, weights=site_masses * positions[:, d]) for d in range(3)], axis=1)
-    centers /= mass[:, None]
+    moments = np.stack([np.bincount(molecule, weights=site_masses * positions[:, d]) for d in range(3)], axis=1)
+    centers = moments / mass[:, None]
     shifts = np.floor(centers / box) * box
     return positions - shifts[molecule]
 
@@ -83,13 +84,13 @@ class TrajectoryWriter:
 
         self._wrap = (np.asarray(site_masses, dtype=float), list(molecule_sizes), np.asarray(box, dtype=float))
         if keep is None:
-            self.stream = open(path, "wb")  # noqa: SIM115 - closed by close()
+            self.stream: BinaryIO = open(path, "wb")  # closed by close()
             self.dcd = DCDFile(self.stream, topology, timestep, 0, interval)
             return
         frames, size = keep
         if not path.is_file() or path.stat().st_size < size:
             raise ValueError(f"{path} is shorter than at the checkpoint; the folder cannot be resumed")
-        self.stream = open(path, "r+b")  # noqa: SIM115
+        self.stream = open(path, "r+b")
         self.stream.truncate(size)
         # The header's frame count and last step, as DCDFile writes them (offsets 8 and 20).
         self.stream.seek(8)

@@ -47,6 +47,7 @@ Copying or pickling the integrator raises TypeError.
 from __future__ import annotations
 
 import gc
+import warnings
 import weakref
 from collections.abc import Mapping
 from typing import Any, NoReturn
@@ -160,8 +161,12 @@ class AxisIntegrator(openmm.CustomIntegrator):
         Equations (3.11)-(3.14) or (3.17)-(3.21).
     correction : {"paper", "exact", None}
         Section-4 correction after every step ((4.1)-(4.4)), exact orthonormalization, or none.
+    groups : sequence of sequences of int, optional
+        Explicit rigid groups of particle indices; by default the constraint clusters of the
+        System (as for :func:`~omm_axes.openmm.system.bodies_from_system`). ``bodies`` elsewhere in
+        the package means :class:`~omm_axes.core.rigidbody.RigidBody` objects.
     bodies : sequence of sequences of int, optional
-        Explicit rigid groups of particles; by default the constraint clusters of the System.
+        Deprecated name of ``groups`` (a ``DeprecationWarning``; removed in the next release).
     start_substeps, start_intervals : int
         RK5 start of the paper scheme: substeps of h / start_substeps for start_intervals steps.
     constraint_tolerance : float
@@ -184,12 +189,22 @@ class AxisIntegrator(openmm.CustomIntegrator):
         *,
         form: str = "lagrangian",
         correction: str | None = "paper",
-        bodies: Any = None,
+        groups: Any = None,
         start_substeps: int = 4,
         start_intervals: int = 2,
         constraint_tolerance: float = 1e-10,
         method_options: dict[str, Any] | None = None,
+        bodies: Any = None,
     ):
+        if bodies is not None:
+            if groups is not None:
+                raise ValueError("give the rigid groups once, as groups=...: bodies= is its deprecated name")
+            warnings.warn(
+                "AxisIntegrator(bodies=...) is renamed AxisIntegrator(groups=...); bodies= goes in the next release",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            groups = bodies
         h = to_md(timestep, "time", "timestep")
         if h <= 0:
             raise ValueError(f"timestep must be positive, got {h} ps")
@@ -237,7 +252,7 @@ class AxisIntegrator(openmm.CustomIntegrator):
         self.addComputeGlobal(_NATIVE, f"{_NATIVE} + 1")
         self.addComputePerDof("v", "1e200")
         self._start_substeps = int(start_substeps)
-        self._groups = None if bodies is None else [list(map(int, group)) for group in bodies]
+        self._groups = None if groups is None else [list(map(int, group)) for group in groups]
         self._context_ref: weakref.ReferenceType[openmm.Context] | None = None
         self._dynamics: AxisDynamics | None = None
         self._system_bodies: SystemBodies | None = None

@@ -269,13 +269,13 @@ def _cluster_body(
             f"particles {particles}: the constrained distances {', '.join(f'{d:.6g}' for d in sides)} nm between "
             f"particles {names} fit only a straight triangle, or none, so the three constraints are dependent and "
             f"OpenMM's constraint solver returns NaN; remove the constraint between particles {names[0]} and "
-            f"{names[2]} and list the particles as one rigid group (AxisIntegrator(bodies=...)) to keep them straight"
+            f"{names[2]} and list the particles as one rigid group (AxisIntegrator(groups=...)) to keep them straight"
         )
     if groups is None and len(particles) >= 3 and spanned_dimension(sites) <= 1:
         raise ValueError(
             f"particles {particles} lie on a line and their {len(local)} constraints fix only bond lengths, not "
             "bending, so they are not a rigid body; integrate the flexible chain with an OpenMM integrator, or "
-            "list the particles as one rigid group (AxisIntegrator(bodies=...)) to move them as a rigid rod"
+            "list the particles as one rigid group (AxisIntegrator(groups=...)) to move them as a rigid rod"
         )
     try:
         if groups is None:

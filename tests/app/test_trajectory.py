@@ -27,9 +27,16 @@ def test_wrapping_moves_whole_molecules_by_box_edges():
 def test_dcd_frames_match_energies_and_stay_in_the_box(tmp_path, platform, integrator):
     # Hot and long enough for the molecules to cross the 0.93 nm box several times.
     settings = PropaneRun(
-        cells=1, cutoff=0.45, switch_distance=0.3, temperature=3000.0, timestep_fs=1.0, steps=4000,
-        report_interval=100, platform=platform, integrator=integrator,
-    )  # fmt: skip
+        cells=1,
+        cutoff=0.45,
+        switch_distance=0.3,
+        temperature=3000.0,
+        timestep_fs=1.0,
+        steps=4000,
+        report_interval=100,
+        platform=platform,
+        integrator=integrator,
+    )
     run_propane(settings, tmp_path / "run")
     rows = np.genfromtxt(tmp_path / "run" / "energies.csv", delimiter=",", names=True)
     trajectory = mdtraj.load(str(tmp_path / "run" / "trajectory.dcd"), top=str(tmp_path / "run" / "topology.pdb"))

@@ -97,13 +97,30 @@ def test_explicit_groups_take_the_constraint_distances():
 def test_axis_integrator_with_groups_keeps_the_constraint_distances():
     system = _constrained_system([12.0, 1.0, 1.0], [(0, 1, 0.109), (0, 2, 0.109), (1, 2, 0.178)])
     positions = np.array([[0.0, 0.0, 0.0], [0.1, 0.02, 0.0], [-0.03, 0.1, 0.01]])
-    integrator = AxisIntegrator(0.001, bodies=[[0, 1, 2]])
+    integrator = AxisIntegrator(0.001, groups=[[0, 1, 2]])
     context = openmm.Context(system, integrator, openmm.Platform.getPlatformByName("Reference"))
     context.setPositions(positions)
     integrator.step(5)
     sites = context.getState(getPositions=True).getPositions(asNumpy=True)._value
     distances = [np.linalg.norm(sites[i] - sites[j]) for i, j in ((0, 1), (0, 2), (1, 2))]
     np.testing.assert_allclose(distances, [0.109, 0.109, 0.178], atol=1e-9)
+
+
+def test_axis_integrator_bodies_is_the_deprecated_name_of_groups():
+    system = _constrained_system([12.0, 1.0, 1.0], [(0, 1, 0.109), (0, 2, 0.109), (1, 2, 0.178)])
+    positions = np.array([[0.0, 0.0, 0.0], [0.1, 0.02, 0.0], [-0.03, 0.1, 0.01]])
+    runs = []
+    for integrator in (AxisIntegrator(0.001, groups=[[0, 1, 2]]), None):
+        if integrator is None:
+            with pytest.warns(DeprecationWarning, match="groups="):
+                integrator = AxisIntegrator(0.001, bodies=[[0, 1, 2]])
+        context = openmm.Context(system, integrator, openmm.Platform.getPlatformByName("Reference"))
+        context.setPositions(positions)
+        integrator.step(3)
+        runs.append(context.getState(getPositions=True).getPositions(asNumpy=True)._value)
+    np.testing.assert_array_equal(runs[0], runs[1])  # the same groups whichever name gave them
+    with pytest.raises(ValueError, match="groups="):
+        AxisIntegrator(0.001, groups=[[0, 1, 2]], bodies=[[0, 1, 2]])
 
 
 @pytest.mark.parametrize("bend", [0.0, 0.02])
