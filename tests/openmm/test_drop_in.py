@@ -1,6 +1,7 @@
 """The drop-in promise: settings a user changes are honoured, foreign states load, blow-ups stop cleanly.
 
-Each test runs a tiny propane box on the Reference platform (double precision, deterministic).
+Each test runs a tiny propane box on the Reference platform (double precision, deterministic), the
+blow-up on the CPU platform too.
 """
 
 from __future__ import annotations
@@ -21,10 +22,10 @@ from omm_axes.openmm import IntegrationError, load_state
 SCHEMES = [("paper", "lagrangian"), ("paper", "hamiltonian"), ("rk4", "lagrangian")]
 
 
-def _simulation(integrator, cells: int = 1, seed: int = 0) -> tuple[Simulation, object]:
+def _simulation(integrator, cells: int = 1, seed: int = 0, platform: str = "Reference") -> tuple[Simulation, object]:
     box = build_propane(cells=cells, temperature=300.0, seed=seed)
     system, topology, positions = box.to_openmm(cutoff=0.4 if cells == 1 else 0.9, switch_distance=None)
-    simulation = Simulation(topology, system, integrator, openmm.Platform.getPlatformByName("Reference"))
+    simulation = Simulation(topology, system, integrator, openmm.Platform.getPlatformByName(platform))
     simulation.context.setPositions(positions)
     simulation.context.setVelocities(box.velocities)
     return simulation, box
@@ -143,6 +144,34 @@ def test_blow_up_raises_one_error_and_keeps_the_last_good_state():
         simulation.step(200)
     assert simulation.context.getStepCount() >= failed_at
     assert np.isfinite(_site_state(simulation)[0]).all()
+
+
+def test_too_large_a_step_on_cpu_keeps_the_last_good_state():
+    # 16 molecules at 20 fs, ten times the paper's step: the scheme diverges within a few steps
+    # (OpenMM's step 10 with this start). Stepped one at a time, the failing call must leave in the
+    # Context exactly what it held before it (positions, velocities, step count), all finite.
+    simulation, _ = _simulation(AxisIntegrator(20 * unit.femtoseconds), cells=2, platform="CPU")
+    for _ in range(100):
+        before = _site_state(simulation)
+        steps_before = simulation.context.getStepCount()
+        try:
+            simulation.step(1)
+        except IntegrationError:
+            break
+    else:
+        pytest.fail("100 steps of 20 fs did not diverge: the case no longer tests the failure path")
+    after = _site_state(simulation)
+    np.testing.assert_array_equal(after[0], before[0])
+    np.testing.assert_array_equal(after[1], before[1])
+    assert after[2] == before[2] and simulation.context.getStepCount() == steps_before
+    assert math.isfinite(_total_energy(simulation))
+    # A run of many steps in one call stops at the same last good step, with nothing non-finite.
+    simulation, _ = _simulation(AxisIntegrator(20 * unit.femtoseconds), cells=2, platform="CPU")
+    with pytest.raises(IntegrationError):
+        simulation.step(100)
+    assert simulation.context.getStepCount() == steps_before
+    positions, velocities, _ = _site_state(simulation)
+    assert np.isfinite(positions).all() and np.isfinite(velocities).all() and math.isfinite(_total_energy(simulation))
 
 
 @pytest.mark.parametrize("platform", ["Reference", "CPU"])
