@@ -1,4 +1,4 @@
-"""The comparison with OpenMM's Verlet runs (quick mode) and measures what it claims."""
+"""The comparison with OpenMM's Verlet (from the ``validation`` run) and what it claims."""
 
 from __future__ import annotations
 
@@ -6,12 +6,10 @@ import json
 
 from omm_axes_validation.compare import INTEGRATORS, largest_stable, scan_run
 
-from omm_axes.app.cli import main
 
-
-def test_quick_comparison_writes_runs_and_figures(tmp_path):
-    assert main(["compare", "--quick", "--output", str(tmp_path)]) == 0
-    report = json.loads((tmp_path / "compare.json").read_text())
+def test_comparison_writes_runs_and_figures(validation):
+    report = json.loads((validation.folder / "compare.json").read_text())
+    assert report["quick"] == validation.quick
     assert {row["integrator"] for row in report["runs"]} == set(INTEGRATORS)
     for row in report["runs"]:
         assert {
@@ -24,7 +22,7 @@ def test_quick_comparison_writes_runs_and_figures(tmp_path):
             "max_constraint_error",
             "steps_per_s",
         } <= set(row)
-    assert (tmp_path / "compare_energy.png").stat().st_size > 1000
+    assert (validation.folder / "compare_energy.png").stat().st_size > 1000
     agreement = report["short_time_agreement"]
     assert agreement["max_site_difference_nm"][1] < 1e-6  # the common trajectory at 0.25 fs
 

@@ -1,4 +1,4 @@
-"""The energy scan: measured orders, the timestep of the paper's figure, and the long-range case in its quick form."""
+"""The energy scan: measured orders, the timestep of the paper's figure, the long-range case (``validation`` run)."""
 
 from __future__ import annotations
 
@@ -23,10 +23,10 @@ def test_orders_and_paper_timestep_of_a_power_law():
     assert energy_conservation.orders([2.1, 1.05], [1e-6, 0.0])[0]["order"] is None
 
 
-def test_quick_scan_includes_the_long_range_case_with_finite_orders(tmp_path):
-    assert energy_conservation.write(tmp_path, quick=True) == 0
-    scan = json.loads((tmp_path / "energy_conservation.json").read_text())
-    assert (tmp_path / "energy_conservation.png").stat().st_size > 1000
+def test_scan_includes_the_long_range_case_with_finite_orders(validation):
+    scan = json.loads((validation.folder / "energy_conservation.json").read_text())
+    assert scan["quick"] == validation.quick
+    assert (validation.folder / "energy_conservation.png").stat().st_size > 1000
     long_range = scan["long_range"]
     assert (long_range["image_sum"], long_range["cutoff"], long_range["switch_distance"]) == (True, 1.8, 1.0)
     assert long_range["temperature"] == 300.0 and len(long_range["timesteps_fs"]) >= 2

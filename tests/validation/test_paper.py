@@ -1,4 +1,4 @@
-"""The paper-table reproduction runs (quick mode) and reports what the paper reports."""
+"""The paper-table reproduction (from the ``validation`` run) reports what the paper reports."""
 
 from __future__ import annotations
 
@@ -6,13 +6,14 @@ import json
 
 from omm_axes_validation.paper import BACKENDS, EQUAL_COST_STEP_FS, run_table
 
-from omm_axes.app.cli import main
 
-
-def test_quick_tables_have_the_requested_shape(tmp_path, capsys):
-    assert main(["paper", "--quick", "--output", str(tmp_path)]) == 0
-    report = json.loads((tmp_path / "paper.json").read_text())
+def test_tables_have_the_requested_shape(validation):
+    report = json.loads((validation.folder / "paper.json").read_text())
+    assert report["quick"] == validation.quick
     rows = report["tables"]
+    # The largest variation is RK4's at equal cost, 0.0126 % over the full 1000 steps of Table 3
+    # (validation/results/paper.json); the quick runs are ten times shorter.
+    largest_variation = 1e-2 if validation.quick else 2e-2
     assert {(r["table"], r["backend"], r["method"]) for r in rows} == {
         (t, b.name, m) for t in (2, 3) for b in BACKENDS for m in ("paper", "rk4", "rk5")
     }
@@ -20,10 +21,9 @@ def test_quick_tables_have_the_requested_shape(tmp_path, capsys):
         assert row["molecules"] == (2 if row["table"] == 2 else 16)
         assert row["max_scalar_product_deviation"] <= 1e-14
         assert 0 < row["max_scalar_product_deviation_before_correction"] < 1e-6
-        assert row["energy_variation_percent"] < 1e-2
+        assert row["energy_variation_percent"] < largest_variation
         assert set(row["paper"]) == {"energy_variation_percent", "max_scalar_product_deviation"}
-    assert "| 3 | 16 | **paper** |" in (tmp_path / "paper.md").read_text()
-    assert "openmm-reference" in capsys.readouterr().out
+    assert "| 3 | 16 | **paper** |" in (validation.folder / "paper.md").read_text()
 
 
 def test_equal_cost_means_equal_force_evaluations_per_simulated_time():

@@ -1,20 +1,18 @@
-"""omm-axes validate --quick runs every part on tiny systems and writes a report with its figures."""
+"""omm-axes validate runs every part and writes a report with its figures (the ``validation`` run)."""
 
 from __future__ import annotations
 
 import json
 
-from omm_axes.app.cli import main
 
-
-def test_quick_validation_writes_the_report(tmp_path):
-    assert main(["validate", "--quick", "--output", str(tmp_path)]) == 0
-    report = (tmp_path / "report.md").read_text()
+def test_validation_writes_the_report(validation):
+    report = (validation.folder / "report.md").read_text()
+    assert ("Mode: quick." if validation.quick else "Mode: full.") in report
     for section in ("Tables 2 and 3", "Section 3.3", "OpenMM's constraints", "Equilibrium agreement"):
         assert section in report
     for figure in ("section33.png", "compare_energy.png", "compare_divergence.png", "equilibrium.png"):
-        assert f"]({figure})" in report and (tmp_path / figure).stat().st_size > 1000
-    equilibrium = json.loads((tmp_path / "compare.json").read_text())["equilibrium"]
+        assert f"]({figure})" in report and (validation.folder / figure).stat().st_size > 1000
+    equilibrium = json.loads((validation.folder / "compare.json").read_text())["equilibrium"]
     assert set(equilibrium["runs"]) == {"paper", "verlet"}
     for run in equilibrium["runs"].values():
         translational, _ = run["temperature_translational_K"]

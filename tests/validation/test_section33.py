@@ -1,4 +1,4 @@
-"""The section 3.3 script solves the planar example three ways and writes what it measured."""
+"""The section 3.3 example (``validation`` run), solved three ways, and what its script measured."""
 
 from __future__ import annotations
 
@@ -8,14 +8,12 @@ import numpy as np
 from omm_axes_validation import section33
 
 
-def test_section33_script_writes_agreeing_solutions(tmp_path):
-    assert section33.write(tmp_path, t_end=2.0) == 0
-    summary = json.loads((tmp_path / "section33.json").read_text())
-    assert summary["settings"]["t_end_ps"] == 2.0
+def test_section33_script_writes_agreeing_solutions(validation):
+    summary = json.loads((validation.folder / "section33.json").read_text())
     for key in ("lagrangian_generalized", "hamiltonian_generalized", "lagrangian_hamiltonian"):
         assert summary[f"max_difference_{key}"] < 1e-9
-    assert (tmp_path / "section33.png").stat().st_size > 1000
-    assert "Lagrangian (3.24) vs generalized coordinate (3.26)" in (tmp_path / "section33.md").read_text()
+    assert (validation.folder / "section33.png").stat().st_size > 1000
+    assert "Lagrangian (3.24) vs generalized coordinate (3.26)" in (validation.folder / "section33.md").read_text()
 
 
 def test_section33_generalized_solution_is_the_pendulum_of_its_potential():
