@@ -12,7 +12,7 @@ from pathlib import Path
 
 from omm_axes.app.cli import make_output_folder
 
-__all__ = ["compare", "paper", "validate"]
+__all__ = ["compare", "paper", "stability", "validate"]
 
 
 def paper(commands) -> None:
@@ -27,6 +27,15 @@ def compare(commands) -> None:
     parser.add_argument("--quick", action="store_true", help="16 molecules, three timesteps, short runs")
     parser.add_argument("--output", type=Path, default=Path("."), help="folder for compare.json and figures")
     parser.set_defaults(handler=_run_compare)
+
+
+def stability(commands) -> None:
+    parser = commands.add_parser(
+        "stability", help="largest stable step of each scheme on propane, rigid water and flexible bonds (CPU)"
+    )
+    parser.add_argument("--quick", action="store_true", help="a short ladder of short runs, a smaller water box")
+    parser.add_argument("--output", type=Path, default=Path("."), help="folder for stability.json and stability.md")
+    parser.set_defaults(handler=_run_stability)
 
 
 def validate(commands) -> None:
@@ -46,6 +55,13 @@ def _run_paper(args: argparse.Namespace) -> int:
 
 def _run_compare(args: argparse.Namespace) -> int:
     from omm_axes_validation import compare as part
+
+    make_output_folder(args.output)
+    return part.write(args.output, quick=args.quick)
+
+
+def _run_stability(args: argparse.Namespace) -> int:
+    from omm_axes_validation import stability as part
 
     make_output_folder(args.output)
     return part.write(args.output, quick=args.quick)

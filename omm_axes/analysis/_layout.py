@@ -211,6 +211,13 @@ def _max_lag(n_frames: int, max_lag: Any) -> int:
     return lag
 
 
+def _lag_times(traj: md.Trajectory, max_lag: Any, timestep: Any) -> NDArray[np.float64]:
+    """Times (ps) of the lags 0..max_lag frames of a time correlation (``n_frames - 1`` by default)."""
+    _check_frames(traj)
+    lag = _max_lag(traj.n_frames, max_lag)
+    return np.arange(lag + 1, dtype=np.float64) * _timestep(traj, timestep)
+
+
 def _rigid_setup(
     traj: md.Trajectory, masses: Any, molecules: Sequence[ArrayLike] | None, reference: Any
 ) -> tuple[_Layout, RigidBodySet]:

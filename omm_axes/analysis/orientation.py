@@ -15,7 +15,7 @@ import mdtraj as md
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from omm_axes.analysis._layout import _check_frames, _lagged_sums, _max_lag, _principal_axes, _timestep
+from omm_axes.analysis._layout import _lag_times, _lagged_sums, _principal_axes
 
 __all__ = ["compute_orientational_autocorrelation"]
 
@@ -72,9 +72,8 @@ def compute_orientational_autocorrelation(
         raise ValueError(f"axis must be 0, 1 or 2 (the principal axis u_k), got {axis!r}")
     if isinstance(order, bool) or not isinstance(order, int | np.integer) or order not in _LEGENDRE_ORDERS:
         raise ValueError(f"order must be 1 or 2 (Legendre P_1 or P_2), got {order!r}")
-    _check_frames(traj)
-    lag = _max_lag(traj.n_frames, max_lag)
-    step = _timestep(traj, timestep)
+    times = _lag_times(traj, max_lag, timestep)
+    lag = times.size - 1
     axes, bodies = _principal_axes(traj, masses, molecules, None)
     if axis > 0 and np.any(bodies.n_axes == 1):
         raise ValueError(f"axis={axis} is undefined for linear molecules, which have only the axis 0")
@@ -85,4 +84,4 @@ def compute_orientational_autocorrelation(
     origins = (traj.n_frames - np.arange(lag + 1)) * vectors.shape[1]
     mean = sums / origins
     correlation = mean if order == 1 else 1.5 * mean - 0.5
-    return np.arange(lag + 1, dtype=np.float64) * step, correlation
+    return times, correlation

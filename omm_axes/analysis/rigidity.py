@@ -16,7 +16,8 @@ References
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from functools import partial
 from typing import Any
 
 import mdtraj as md
@@ -144,19 +145,45 @@ def _frame_values(values: Any, count: int, name: str, kind: str | None) -> NDArr
         raise ValueError(f"{name} must be one value or {count} values, got shape {array.shape}") from None
 
 
-def _bond_lengths(traj: md.Trajectory, pairs: NDArray, frames: slice) -> NDArray[np.float64]:
+def _bond_lengths(traj: md.Trajectory, frames: slice, pairs: NDArray) -> NDArray[np.float64]:
     xyz = np.asarray(traj.xyz[frames], dtype=np.float64)
     vectors = _minimum_image(xyz[:, pairs[:, 1]] - xyz[:, pairs[:, 0]], _box_vectors(traj, frames))
     return np.linalg.norm(vectors, axis=-1)
 
 
-def _bond_angles(traj: md.Trajectory, triplets: NDArray, frames: slice) -> NDArray[np.float64]:
+def _bond_angles(traj: md.Trajectory, frames: slice, triplets: NDArray) -> NDArray[np.float64]:
     xyz = np.asarray(traj.xyz[frames], dtype=np.float64)
     box = _box_vectors(traj, frames)
     first = _minimum_image(xyz[:, triplets[:, 0]] - xyz[:, triplets[:, 1]], box)
     second = _minimum_image(xyz[:, triplets[:, 2]] - xyz[:, triplets[:, 1]], box)
     # atan2 keeps full precision near 0 and pi, where arccos of the cosine does not.
     return np.arctan2(np.linalg.norm(np.cross(first, second), axis=-1), np.einsum("fad,fad->fa", first, second))
+
+
+def _largest_deviation(
+    traj: md.Trajectory,
+    reference: Any,
+    measure: Callable[[md.Trajectory, slice], NDArray[np.float64]],
+    count: int,
+    kind: str | None,
+) -> NDArray[np.float64]:
+    """max over the ``count`` values that ``measure(traj, frames)`` gives of |value - reference value|, per frame.
+
+    The reference values are those of frame 0 of ``traj`` (``reference=None``), of frame 0 of another
+    trajectory with the same atoms, or given (one value or ``count``; a quantity of ``kind``). Frames
+    are read in chunks sized for two vectors per value.
+    """
+    if reference is None or isinstance(reference, md.Trajectory):
+        source = traj if reference is None else reference
+        if source.n_atoms != traj.n_atoms:
+            raise ValueError(f"reference has {source.n_atoms} atoms, the trajectory {traj.n_atoms}")
+        reference_values = measure(source, slice(0, 1))[0]
+    else:
+        reference_values = _frame_values(reference, count, "reference", kind)
+    deviation = np.empty(traj.n_frames)
+    for frames in _frame_chunks(traj.n_frames, 2 * count):
+        deviation[frames] = np.abs(measure(traj, frames) - reference_values).max(axis=1)
+    return deviation
 
 
 def compute_bond_length_deviation(traj: md.Trajectory, reference: Any = None) -> NDArray[np.float64]:
@@ -185,17 +212,7 @@ def compute_bond_length_deviation(traj: md.Trajectory, reference: Any = None) ->
     """
     _check_frames(traj)
     pairs = _bond_pairs(traj)
-    if reference is None or isinstance(reference, md.Trajectory):
-        source = traj if reference is None else reference
-        if source.n_atoms != traj.n_atoms:
-            raise ValueError(f"reference has {source.n_atoms} atoms, the trajectory {traj.n_atoms}")
-        reference_lengths = _bond_lengths(source, pairs, slice(0, 1))[0]
-    else:
-        reference_lengths = _frame_values(reference, len(pairs), "reference", "length")
-    deviation = np.empty(traj.n_frames)
-    for frames in _frame_chunks(traj.n_frames, len(pairs)):
-        deviation[frames] = np.abs(_bond_lengths(traj, pairs, frames) - reference_lengths).max(axis=1)
-    return deviation
+    return _largest_deviation(traj, reference, partial(_bond_lengths, pairs=pairs), len(pairs), "length")
 
 
 def compute_angle_deviation(traj: md.Trajectory, reference: Any = None) -> NDArray[np.float64]:
@@ -230,17 +247,7 @@ def compute_angle_deviation(traj: md.Trajectory, reference: Any = None) -> NDArr
     triplets = bond_angle_triplets(traj.topology)
     if len(triplets) == 0:
         raise ValueError("no two bonds of the topology share an atom, so there are no bond angles")
-    if reference is None or isinstance(reference, md.Trajectory):
-        source = traj if reference is None else reference
-        if source.n_atoms != traj.n_atoms:
-            raise ValueError(f"reference has {source.n_atoms} atoms, the trajectory {traj.n_atoms}")
-        reference_angles = _bond_angles(source, triplets, slice(0, 1))[0]
-    else:
-        reference_angles = _frame_values(reference, len(triplets), "reference", None)
-    deviation = np.empty(traj.n_frames)
-    for frames in _frame_chunks(traj.n_frames, 2 * len(triplets)):
-        deviation[frames] = np.abs(_bond_angles(traj, triplets, frames) - reference_angles).max(axis=1)
-    return deviation
+    return _largest_deviation(traj, reference, partial(_bond_angles, triplets=triplets), len(triplets), None)
 
 
 def compute_principal_axes(

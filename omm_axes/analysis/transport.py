@@ -21,13 +21,12 @@ from omm_axes.analysis._layout import (
     _box_vectors,
     _check_frames,
     _frame_chunks,
+    _lag_times,
     _lagged_sums,
-    _max_lag,
     _minimum_image,
     _molecule_layout,
     _molecule_sum,
     _site_masses,
-    _timestep,
     _whole_positions,
 )
 
@@ -86,21 +85,19 @@ def compute_msd(
     ----------
     .. [1] Calandrini et al., JDN 12, 201 (2011), section 4.2.
     """
-    _check_frames(traj)
-    lag = _max_lag(traj.n_frames, max_lag)
-    step = _timestep(traj, timestep)
+    times = _lag_times(traj, max_lag, timestep)
     centers = _unwrapped_centers(traj, masses, molecules)
     # The MSD does not change under a constant shift; centring keeps the FFT's cancellation small.
     centers = (centers - centers.mean(axis=0)).reshape(traj.n_frames, -1)
     n_frames = traj.n_frames
-    lags = np.arange(lag + 1)
+    lags = np.arange(times.size)
     squares = (centers**2).reshape(n_frames, -1, 3).sum(axis=2)
     prefix = np.concatenate([np.zeros((1, squares.shape[1])), np.cumsum(squares, axis=0)])
     # sum over origins of |R(t0)|^2 + |R(t0 + lag)|^2
     square_sums = prefix[n_frames - lags] + prefix[n_frames] - prefix[lags]
-    cross_sums = _lagged_sums(centers, lag).reshape(lag + 1, -1, 3).sum(axis=2)
+    cross_sums = _lagged_sums(centers, lags[-1]).reshape(lags.size, -1, 3).sum(axis=2)
     msd = (square_sums - 2.0 * cross_sums).mean(axis=1) / (n_frames - lags)
-    return lags.astype(np.float64) * step, np.maximum(msd, 0.0)
+    return times, np.maximum(msd, 0.0)
 
 
 def compute_diffusion_coefficient(
