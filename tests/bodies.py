@@ -65,3 +65,48 @@ def rigid_site_state(body: RigidBody, rng: np.random.Generator, speed: float = 1
         omega -= omega.dot(axis) * axis
     velocities = velocity + np.cross(omega, relative)
     return positions, velocities, center, body.axes @ rotation.T, velocity, omega
+
+
+def mixed_system(**defaults):
+    """Propane molecules in a Lennard-Jones field, plus a free point mass and a free linear body.
+
+    Returns ``make(**options)``: a new :class:`~omm_axes.AxisDynamics` of the system at its start,
+    built with ``defaults`` updated by ``options`` (``method``, ``timestep``, ``form``, ...).
+    """
+    from omm_axes import AxisDynamics
+    from omm_axes.models.propane import build_propane
+
+    box = build_propane(cells=1, seed=7)
+    bodies = box.rigid_bodies() + [RigidBody.point_mass(20.0), RigidBody.from_sites(*BODY_SITES["linear2"][:2])]
+    rng = np.random.default_rng(3)
+    extra_positions = np.vstack([[[0.2, 0.3, 0.4]], BODY_SITES["linear2"][1] + 0.5])
+    positions = np.vstack([box.positions, extra_positions])
+    velocities = np.vstack([box.velocities, 0.3 * rng.normal(size=(3, 3))])
+    forces = box.lennard_jones(0.45)
+
+    def all_forces(sites):
+        energy, site_forces = forces.compute(sites[: box.n_sites])
+        return energy, np.vstack([site_forces, np.zeros((3, 3))])
+
+    def make(**options):
+        dynamics = AxisDynamics(bodies, all_forces, **{**defaults, **options})
+        dynamics.set_site_state(positions, velocities)
+        return dynamics
+
+    return make
+
+
+def checkpoint_round_trip(make, split: int, steps: int = 15):
+    """(straight, resumed, saved) of the dynamics ``make()`` builds: ``split + steps`` steps in one go;
+    ``split`` steps and a checkpoint ``saved``, restored into a new dynamics that had first gone 3
+    steps its own way (a different state and history, all to be replaced), then ``steps`` more."""
+    straight = make()
+    straight.step(split + steps)
+    interrupted = make()
+    interrupted.step(split)
+    saved = interrupted.checkpoint()
+    resumed = make()
+    resumed.step(3)
+    resumed.restore(saved)
+    resumed.step(steps)
+    return straight, resumed, saved

@@ -8,6 +8,8 @@ knows only this protocol, not the validation.
 from __future__ import annotations
 
 import argparse
+import importlib
+from functools import partial
 from pathlib import Path
 
 from omm_axes.app.cli import make_output_folder
@@ -16,59 +18,61 @@ __all__ = ["compare", "paper", "stability", "validate"]
 
 
 def paper(commands) -> None:
-    parser = commands.add_parser("paper", help="reproduce the paper's Tables 2 and 3 (NumPy and OpenMM Reference)")
-    parser.add_argument("--quick", action="store_true", help="every run ten times shorter")
-    parser.add_argument("--output", type=Path, default=Path("."), help="folder for paper.json and paper.md")
-    parser.set_defaults(handler=_run_paper)
+    _part(
+        commands,
+        "paper",
+        "reproduce the paper's Tables 2 and 3 (NumPy and OpenMM Reference)",
+        "every run ten times shorter",
+        "paper.json and paper.md",
+    )
 
 
 def compare(commands) -> None:
-    parser = commands.add_parser("compare", help="side by side with OpenMM's constrained Verlet")
-    parser.add_argument("--quick", action="store_true", help="16 molecules, three timesteps, short runs")
-    parser.add_argument("--output", type=Path, default=Path("."), help="folder for compare.json and figures")
-    parser.set_defaults(handler=_run_compare)
+    _part(
+        commands,
+        "compare",
+        "side by side with OpenMM's constrained Verlet",
+        "16 molecules, three timesteps, short runs",
+        "compare.json and figures",
+    )
 
 
 def stability(commands) -> None:
-    parser = commands.add_parser(
-        "stability", help="largest stable step of each scheme on propane, rigid water and flexible bonds (CPU)"
+    _part(
+        commands,
+        "stability",
+        "largest stable step of each scheme on propane, rigid water and flexible bonds (CPU)",
+        "a short ladder of short runs, a smaller water box",
+        "stability.json and stability.md",
     )
-    parser.add_argument("--quick", action="store_true", help="a short ladder of short runs, a smaller water box")
-    parser.add_argument("--output", type=Path, default=Path("."), help="folder for stability.json and stability.md")
-    parser.set_defaults(handler=_run_stability)
 
 
 def validate(commands) -> None:
-    parser = commands.add_parser("validate", help="run paper, section 3.3, compare, equilibrium; write report.md")
-    parser.add_argument("--quick", action="store_true", help="every part in its quick form (minutes)")
+    parser = _part(
+        commands,
+        "report",
+        "run paper, section 3.3, compare, equilibrium; write report.md",
+        "every part in its quick form (minutes)",
+        "report.md and its files",
+        command="validate",
+        options=("reuse",),
+    )
     parser.add_argument("--reuse", action="store_true", help="reuse parts already in the output folder")
-    parser.add_argument("--output", type=Path, default=Path("."), help="folder for report.md and its files")
-    parser.set_defaults(handler=_run_validate)
 
 
-def _run_paper(args: argparse.Namespace) -> int:
-    from omm_axes_validation import paper as part
+def _part(
+    commands, module: str, summary: str, quick: str, outputs: str, command: str | None = None, options=()
+) -> argparse.ArgumentParser:
+    """The subparser of the validation part ``module``: --quick, --output, and a handler that calls its
+    ``write(output, quick=..., **options)``, ``options`` being further arguments the caller adds."""
+    parser = commands.add_parser(command or module, help=summary)
+    parser.add_argument("--quick", action="store_true", help=quick)
+    parser.add_argument("--output", type=Path, default=Path("."), help=f"folder for {outputs}")
+    parser.set_defaults(handler=partial(_run_part, module, tuple(options)))
+    return parser
 
+
+def _run_part(module: str, options: tuple[str, ...], args: argparse.Namespace) -> int:
+    part = importlib.import_module(f"omm_axes_validation.{module}")
     make_output_folder(args.output)
-    return part.write(args.output, quick=args.quick)
-
-
-def _run_compare(args: argparse.Namespace) -> int:
-    from omm_axes_validation import compare as part
-
-    make_output_folder(args.output)
-    return part.write(args.output, quick=args.quick)
-
-
-def _run_stability(args: argparse.Namespace) -> int:
-    from omm_axes_validation import stability as part
-
-    make_output_folder(args.output)
-    return part.write(args.output, quick=args.quick)
-
-
-def _run_validate(args: argparse.Namespace) -> int:
-    from omm_axes_validation import report
-
-    make_output_folder(args.output)
-    return report.write(args.output, quick=args.quick, reuse=args.reuse)
+    return part.write(args.output, quick=args.quick, **{name: getattr(args, name) for name in options})

@@ -192,7 +192,12 @@ def _integrator(scheme: str, dt_fs: float):
 
 
 def run(start: Start, scheme: str, dt_fs: float, steps: int) -> dict:
-    """One NVE run of ``steps`` steps; the row says whether it was stable and what was measured."""
+    """One NVE run of ``steps`` steps; the row says whether it was stable and what was measured.
+
+    ``stable``; ``diverged`` (an error or a non-finite energy); for a run that raised, ``failed_at_step``
+    (OpenMM's step count after the error: the last good step, which the Context holds) and ``reason``
+    (the error's message); otherwise ``energy_range_over_kinetic`` and ``mean_kinetic_kj_per_mol``.
+    """
     import openmm
 
     from omm_axes.app.simulation import make_simulation

@@ -321,7 +321,24 @@ class NumpyEngine:
         self.time = self.dynamics.time
 
 
-class AxisIntegratorEngine:
+class _SimulationEngine:
+    """Stepping and reading of the engines that run an OpenMM ``Simulation`` (``self.simulation``)."""
+
+    simulation: Any
+    step_count: int
+    time: float
+
+    def step(self, steps: int) -> None:
+        self.simulation.step(steps)
+        self.time = self.simulation.context.getState().getTime()._value
+        self.step_count += steps
+
+    def positions_velocities(self) -> tuple[NDArray, NDArray]:
+        state = self.simulation.context.getState(getPositions=True, getVelocities=True)
+        return state.getPositions(asNumpy=True)._value, state.getVelocities(asNumpy=True)._value
+
+
+class AxisIntegratorEngine(_SimulationEngine):
     """:class:`~omm_axes.openmm.integrator.AxisIntegrator` in a ``Simulation`` on an OpenMM platform.
 
     Parameters
@@ -362,15 +379,6 @@ class AxisIntegratorEngine:
         self.step_count = 0
         self.time = 0.0
 
-    def step(self, steps: int) -> None:
-        self.simulation.step(steps)
-        self.time = self.simulation.context.getState().getTime()._value
-        self.step_count += steps
-
-    def positions_velocities(self) -> tuple[NDArray, NDArray]:
-        state = self.simulation.context.getState(getPositions=True, getVelocities=True)
-        return state.getPositions(asNumpy=True)._value, state.getVelocities(asNumpy=True)._value
-
     def observe(self) -> dict[str, float]:
         potential = self.simulation.context.getState(getEnergy=True).getPotentialEnergy()._value
         return _row(self, potential, self.integrator.kinetic_energies(), _stored_deviation(self.integrator.dynamics))
@@ -388,7 +396,7 @@ class AxisIntegratorEngine:
         _load_context(self, arrays)
 
 
-class VerletEngine:
+class VerletEngine(_SimulationEngine):
     """OpenMM's ``VerletIntegrator`` with the System's constraints, from the same rigid start.
 
     The start is made rigid by OpenMM's own solver and shifted to the leapfrog velocities v(-h/2)
@@ -435,15 +443,6 @@ class VerletEngine:
         self.step_count = 0
         self.time = 0.0
         self.max_angle_error = 0.0
-
-    def step(self, steps: int) -> None:
-        self.simulation.step(steps)
-        self.time = self.simulation.context.getState().getTime()._value
-        self.step_count += steps
-
-    def positions_velocities(self) -> tuple[NDArray, NDArray]:
-        state = self.simulation.context.getState(getPositions=True, getVelocities=True)
-        return state.getPositions(asNumpy=True)._value, state.getVelocities(asNumpy=True)._value
 
     def observe(self) -> dict[str, float]:
         state = self.simulation.context.getState(getEnergy=True, getPositions=True, getVelocities=True, getForces=True)

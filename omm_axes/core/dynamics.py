@@ -64,7 +64,7 @@ class IntegrationError(FloatingPointError):
         return (
             f"the integration diverged in step {step} (t = {self.time:.6g} ps, h = {self.timestep * 1e3:.4g} fs): "
             f"{self.detail}; largest site speed before it {self.speed:.3g} nm/ps; the start overlaps (minimize "
-            "the energy first) or the step is too large for this scheme (see the README's largest stable steps)"
+            "the energy first) or the step is too large for this scheme (README, table 'Largest stable steps')"
         )
 
 

@@ -22,6 +22,21 @@ def _frames(path):
     return data[:180], data[DCD_HEADER:]  # header without the title's date; the frames
 
 
+@pytest.fixture
+def interrupt_at_checkpoint(monkeypatch):
+    """Runs end with KeyboardInterrupt right after writing a checkpoint (``.undo()`` ends that)."""
+    import omm_axes.app.runs as runs
+
+    original = runs._save_checkpoint
+
+    def interrupt_after_saving(*args):
+        original(*args)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runs, "_save_checkpoint", interrupt_after_saving)
+    return monkeypatch
+
+
 def _kill_after_first_checkpoint(tmp_path, arguments):
     command = [sys.executable, "-m", "omm_axes.app.cli", "run", *arguments, "--output", str(tmp_path / "run")]
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -63,16 +78,7 @@ def test_a_killed_run_resumed_is_bit_identical_to_an_uninterrupted_one(tmp_path,
         assert summary[key] == reference[key]
 
 
-def test_an_interrupted_run_keeps_its_folder_and_says_how_to_resume(tmp_path, capsys, monkeypatch):
-    import omm_axes.app.runs as runs
-
-    original = runs._save_checkpoint
-
-    def interrupt_after_saving(*args):
-        original(*args)
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(runs, "_save_checkpoint", interrupt_after_saving)
+def test_an_interrupted_run_keeps_its_folder_and_says_how_to_resume(tmp_path, capsys, interrupt_at_checkpoint):
     folder = tmp_path / "run"
     assert main(["run", *TINY, "--steps", "100", "--checkpoint-interval", "40", "--output", str(folder)]) == 130
     (partial,) = tmp_path.glob("run.partial-*")
@@ -80,7 +86,7 @@ def test_an_interrupted_run_keeps_its_folder_and_says_how_to_resume(tmp_path, ca
     assert error == (
         f"omm-axes run: interrupted; the run is kept in {partial}; continue it with: omm-axes run --resume {partial}"
     )
-    monkeypatch.undo()
+    interrupt_at_checkpoint.undo()
     assert main(["run", "--resume", str(partial)]) == 0
     assert json.loads((folder / "summary.json").read_text())["resumed_at_steps"] == [40]
 
@@ -111,16 +117,8 @@ def test_resume_errors_are_one_line(tmp_path, capsys):
     assert not (tmp_path / "x").exists()
 
 
-def test_resume_before_the_first_checkpoint_is_refused_and_keeps_the_folder(tmp_path, capsys, monkeypatch):
-    import omm_axes.app.runs as runs
-
-    original = runs._save_checkpoint
-
-    def interrupt_after_saving(*args):
-        original(*args)
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(runs, "_save_checkpoint", interrupt_after_saving)
+@pytest.mark.usefixtures("interrupt_at_checkpoint")
+def test_resume_before_the_first_checkpoint_is_refused_and_keeps_the_folder(tmp_path, capsys):
     settings = PropaneRun(
         cells=1, cutoff=0.45, switch_distance=0.3, steps=60, report_interval=20, checkpoint_interval=20
     )

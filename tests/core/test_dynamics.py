@@ -14,7 +14,7 @@ from omm_axes.core.forms import FORMS as FORMS_BY_NAME
 from omm_axes.core.forms import Form
 from omm_axes.forces import NoForces
 from omm_axes.models.propane import build_propane
-from tests.bodies import BODY_SITES, rigid_site_state
+from tests.bodies import BODY_SITES, checkpoint_round_trip, mixed_system, rigid_site_state
 
 FORMS = ("lagrangian", "hamiltonian")
 
@@ -176,35 +176,11 @@ def test_bad_site_state_leaves_the_state_untouched():
 @pytest.mark.parametrize("form", FORMS)
 @pytest.mark.parametrize("split", [3, 20])  # during the Runge-Kutta start and in the multistep phase
 def test_checkpoint_continues_bit_identically(form, split):
-    box = build_propane(cells=1, seed=7)
-    bodies = box.rigid_bodies() + [RigidBody.point_mass(20.0), RigidBody.from_sites(*BODY_SITES["linear2"][:2])]
-    rng = np.random.default_rng(3)
-    extra_positions = np.vstack([[[0.2, 0.3, 0.4]], BODY_SITES["linear2"][1] + 0.5])
-    positions = np.vstack([box.positions, extra_positions])
-    velocities = np.vstack([box.velocities, 0.3 * rng.normal(size=(3, 3))])
-    forces = box.lennard_jones(0.45)
-
-    def all_forces(sites):
-        energy, site_forces = forces.compute(sites[: box.n_sites])
-        return energy, np.vstack([site_forces, np.zeros((3, 3))])
-
-    def make():
-        dynamics = AxisDynamics(bodies, all_forces, form=form)
-        dynamics.set_site_state(positions, velocities)
-        return dynamics
-
-    straight = make()
-    straight.step(split + 15)
-    interrupted = make()
-    interrupted.step(split)
-    saved = interrupted.checkpoint()
-    resumed = AxisDynamics(bodies, all_forces, form=form)
-    resumed.restore(saved)
-    resumed.step(15)
+    straight, resumed, saved = checkpoint_round_trip(mixed_system(form=form), split)
     assert np.array_equal(resumed.site_positions(), straight.site_positions())
     assert np.array_equal(resumed.site_velocities(), straight.site_velocities())
     assert resumed.time == straight.time and resumed.step_count == straight.step_count
-    assert saved.state.size <= 6 * len(positions)
+    assert saved.state.size <= 6 * len(straight.site_positions())
 
 
 def test_paper_scheme_variant_follows_the_form():

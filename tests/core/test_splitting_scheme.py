@@ -10,39 +10,21 @@ import pytest
 from omm_axes import AxisDynamics, RigidBody
 from omm_axes.core.dynamics import IntegrationError
 from omm_axes.models.propane import build_propane
-from tests.bodies import BODY_SITES, rigid_site_state
+from tests.bodies import BODY_SITES, checkpoint_round_trip, mixed_system, rigid_site_state
 
 
 def _mixed_system():
-    """Propane molecules in a Lennard-Jones field, plus a free point mass and a free linear body."""
-    box = build_propane(cells=1, seed=7)
-    bodies = box.rigid_bodies() + [RigidBody.point_mass(20.0), RigidBody.from_sites(*BODY_SITES["linear2"][:2])]
-    rng = np.random.default_rng(3)
-    extra_positions = np.vstack([[[0.2, 0.3, 0.4]], BODY_SITES["linear2"][1] + 0.5])
-    positions = np.vstack([box.positions, extra_positions])
-    velocities = np.vstack([box.velocities, 0.3 * rng.normal(size=(3, 3))])
-    forces = box.lennard_jones(0.45)
-
-    def all_forces(sites):
-        energy, site_forces = forces.compute(sites[: box.n_sites])
-        return energy, np.vstack([site_forces, np.zeros((3, 3))])
-
-    def make(method="splitting", timestep=0.002):
-        dynamics = AxisDynamics(bodies, all_forces, method=method, timestep=timestep)
-        dynamics.set_site_state(positions, velocities)
-        return dynamics
-
-    return make
+    return mixed_system(method="splitting", timestep=0.002)
 
 
 def test_splitting_agrees_with_rk5_to_second_order():
     make = _mixed_system()
     duration = 0.04
-    reference = make("rk5", 0.0005)
+    reference = make(method="rk5", timestep=0.0005)
     reference.step(round(duration / 0.0005))
     errors = []
     for h in (0.004, 0.002, 0.001):
-        dynamics = make("splitting", h)
+        dynamics = make(timestep=h)
         dynamics.step(round(duration / h))
         errors.append(np.abs(dynamics.site_positions() - reference.site_positions()).max())
     ratios = np.array(errors[:-1]) / np.array(errors[1:])
@@ -52,7 +34,7 @@ def test_splitting_agrees_with_rk5_to_second_order():
 
 def test_splitting_is_time_reversible_through_the_dynamics():
     make = _mixed_system()
-    dynamics = make("splitting", 0.004)
+    dynamics = make(timestep=0.004)
     start = dynamics.site_positions()
     dynamics.step(60)
     assert np.abs(dynamics.site_positions() - start).max() > 0.05
@@ -106,16 +88,7 @@ def test_energy_stays_bounded_on_propane_at_long_steps():
 
 @pytest.mark.parametrize("split", [0, 1, 20])
 def test_splitting_checkpoint_continues_bit_identically(split):
-    make = _mixed_system()
-    straight = make()
-    straight.step(split + 15)
-    interrupted = make()
-    interrupted.step(split)
-    saved = interrupted.checkpoint()
-    resumed = make()
-    resumed.step(3)  # a different state and history, all replaced by the checkpoint
-    resumed.restore(saved)
-    resumed.step(15)
+    straight, resumed, saved = checkpoint_round_trip(_mixed_system(), split)
     assert np.array_equal(resumed.site_positions(), straight.site_positions())
     assert np.array_equal(resumed.site_velocities(), straight.site_velocities())
     assert resumed.form.force_evaluations == straight.form.force_evaluations

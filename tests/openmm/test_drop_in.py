@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from pathlib import Path
 
 import numpy as np
 import openmm
@@ -167,9 +168,12 @@ def test_too_large_a_step_on_cpu_keeps_the_last_good_state():
     assert math.isfinite(_total_energy(simulation))
     # A run of many steps in one call stops at the same last good step, with nothing non-finite.
     simulation, _ = _simulation(AxisIntegrator(20 * unit.femtoseconds), cells=2, platform="CPU")
-    with pytest.raises(IntegrationError):
+    with pytest.raises(IntegrationError) as raised:
         simulation.step(100)
     assert simulation.context.getStepCount() == steps_before
+    # The message sends the user to the README's table of measured stable steps, which exists.
+    assert "table 'Largest stable steps'" in str(raised.value)
+    assert "\n### Largest stable steps\n" in (Path(__file__).parents[2] / "README.md").read_text()
     positions, velocities, _ = _site_state(simulation)
     assert np.isfinite(positions).all() and np.isfinite(velocities).all() and math.isfinite(_total_energy(simulation))
 

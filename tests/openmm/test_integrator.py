@@ -37,6 +37,28 @@ def _positions(simulation):
     return simulation.context.getState(getPositions=True).getPositions(asNumpy=True)._value
 
 
+def _velocities(simulation):
+    return simulation.context.getState(getVelocities=True).getVelocities(asNumpy=True)._value
+
+
+def _assert_same_state(simulation, reference):
+    assert simulation.currentStep == reference.currentStep
+    np.testing.assert_array_equal(_positions(simulation), _positions(reference))
+    np.testing.assert_array_equal(_velocities(simulation), _velocities(reference))
+
+
+def _checkpointed(propane, integrator, split, path):
+    """(straight, first, resumed): ``split + 10`` steps in one go; ``split`` steps, then an OpenMM
+    checkpoint saved to ``path``; a new Simulation of a new ``integrator()``, not yet loaded."""
+    straight = _simulation(propane, integrator())
+    straight.step(split + 10)
+    first = _simulation(propane, integrator())
+    first.step(split)
+    first.saveCheckpoint(str(path))
+    _, system, topology, _ = propane
+    return straight, first, Simulation(topology, system, integrator(), REFERENCE)
+
+
 def _bond_lengths(positions):
     molecules = positions.reshape(-1, 3, 3)
     return np.linalg.norm(molecules[:, [0, 1, 0]] - molecules[:, [1, 2, 2]], axis=-1)
@@ -119,27 +141,15 @@ def test_checkpoint_continues_bit_identically(propane, split, variant, tmp_path)
     def integrator():
         return omm_axes.AxisIntegrator(2.1 * unit.femtoseconds, method_options={"variant": variant})
 
-    straight = _simulation(propane, integrator())
-    straight.step(split + 10)
-    first = _simulation(propane, integrator())
-    first.step(split)
     path = tmp_path / "run.chk"
-    first.saveCheckpoint(str(path))
+    straight, first, resumed = _checkpointed(propane, integrator, split, path)
     first.step(3)  # the original goes on; loading must not be confused by that
-    box, system, topology, _ = propane
-    resumed = Simulation(topology, system, integrator(), REFERENCE)
     resumed.loadCheckpoint(str(path))
     resumed.step(10)
     first.loadCheckpoint(str(path))
     first.step(10)
     for simulation in (resumed, first):
-        assert simulation.currentStep == straight.currentStep
-        np.testing.assert_array_equal(_positions(simulation), _positions(straight))
-        state = simulation.context.getState(getVelocities=True)
-        np.testing.assert_array_equal(
-            state.getVelocities(asNumpy=True)._value,
-            straight.context.getState(getVelocities=True).getVelocities(asNumpy=True)._value,
-        )
+        _assert_same_state(simulation, straight)
 
 
 def test_new_velocities_are_projected_and_restart_the_scheme(propane):
@@ -316,19 +326,8 @@ def test_splitting_continues_bit_identically_from_an_openmm_checkpoint(propane, 
     def integrator():
         return omm_axes.AxisIntegrator(4.2 * unit.femtoseconds, method="splitting")
 
-    straight = _simulation(propane, integrator())
-    straight.step(split + 10)
-    first = _simulation(propane, integrator())
-    first.step(split)
     path = tmp_path / "run.chk"
-    first.saveCheckpoint(str(path))
-    _, system, topology, _ = propane
-    resumed = Simulation(topology, system, integrator(), REFERENCE)
+    straight, _, resumed = _checkpointed(propane, integrator, split, path)
     resumed.loadCheckpoint(str(path))
     resumed.step(10)
-    assert resumed.currentStep == straight.currentStep
-    np.testing.assert_array_equal(_positions(resumed), _positions(straight))
-    np.testing.assert_array_equal(
-        resumed.context.getState(getVelocities=True).getVelocities(asNumpy=True)._value,
-        straight.context.getState(getVelocities=True).getVelocities(asNumpy=True)._value,
-    )
+    _assert_same_state(resumed, straight)

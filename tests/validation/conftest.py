@@ -1,7 +1,7 @@
 """One run of ``omm-axes validate`` serves every test of its parts: quick by default, full with --runslow.
 
 The quick run takes about ten seconds on two cores; the full one (the runs behind
-validation/results/, 2000 molecules included) takes hours and is marked slow.
+validation/results/, 2000 molecules included) about 20 minutes, and is marked slow.
 """
 
 from __future__ import annotations
