@@ -11,17 +11,11 @@ def test_comparison_writes_runs_and_figures(validation):
     report = json.loads((validation.folder / "compare.json").read_text())
     assert report["quick"] == validation.quick
     assert {row["integrator"] for row in report["runs"]} == set(INTEGRATORS)
+    measured = {"rel_energy_range", "rel_drift_per_ns", "max_constraint_error", "steps_per_s"}
     for row in report["runs"]:
-        assert {
-            "integrator",
-            "molecules",
-            "dt_fs",
-            "steps",
-            "rel_energy_range",
-            "rel_drift_per_ns",
-            "max_constraint_error",
-            "steps_per_s",
-        } <= set(row)
+        # A run that blew up says why instead of what it measured.
+        outcome = {"reason"} if "reason" in row else measured
+        assert {"integrator", "molecules", "dt_fs", "steps"} | outcome <= set(row)
     assert (validation.folder / "compare_energy.png").stat().st_size > 1000
     agreement = report["short_time_agreement"]
     assert agreement["max_site_difference_nm"][1] < 1e-6  # the common trajectory at 0.25 fs

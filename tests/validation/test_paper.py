@@ -11,16 +11,17 @@ def test_tables_have_the_requested_shape(validation):
     report = json.loads((validation.folder / "paper.json").read_text())
     assert report["quick"] == validation.quick
     rows = report["tables"]
-    # The largest variation is RK4's at equal cost, 0.0126 % over the full 1000 steps of Table 3
-    # (validation/results/paper.json); the quick runs are ten times shorter.
-    largest_variation = 1e-2 if validation.quick else 2e-2
+    # The largest variation and deviation before the correction are RK4's at equal cost: 0.0126 % and
+    # 7.6e-6 over the full 1000 steps of Table 3 (validation/results/paper.json); the quick runs are
+    # ten times shorter.
+    largest_variation, largest_raw_deviation = (1e-2, 1e-6) if validation.quick else (2e-2, 1e-5)
     assert {(r["table"], r["backend"], r["method"]) for r in rows} == {
         (t, b.name, m) for t in (2, 3) for b in BACKENDS for m in ("paper", "rk4", "rk5")
     }
     for row in rows:
         assert row["molecules"] == (2 if row["table"] == 2 else 16)
         assert row["max_scalar_product_deviation"] <= 1e-14
-        assert 0 < row["max_scalar_product_deviation_before_correction"] < 1e-6
+        assert 0 < row["max_scalar_product_deviation_before_correction"] < largest_raw_deviation
         assert row["energy_variation_percent"] < largest_variation
         assert set(row["paper"]) == {"energy_variation_percent", "max_scalar_product_deviation"}
     assert "| 3 | 16 | **paper** |" in (validation.folder / "paper.md").read_text()

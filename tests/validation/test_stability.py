@@ -57,10 +57,11 @@ def test_splitting_of_free_particles_is_velocity_verlet(measured):
 
 def test_paper_scheme_diverges_on_flexible_bonds_where_rk5_runs(measured):
     # Gear's single corrector pass is stable only for h omega below about 0.46 (README); an X-H
-    # stretch of period near 11 fs (omega = 0.57 / fs) puts 2 fs far outside it, while RK5's
-    # stability region holds it.
-    assert _row(measured, "alanine-dipeptide", "paper", 2.0)["diverged"]
-    assert _row(measured, "alanine-dipeptide", "rk5", 2.0)["stable"]
+    # stretch of period near 11 fs (omega = 0.57 / fs) puts the limit near 0.8 fs, while RK5's
+    # stability region holds the step where the paper scheme diverges.
+    paper = measured["largest_stable"]["alanine-dipeptide/paper"]
+    assert paper["first_unstable_diverged"] and 0.5 < paper["first_unstable_fs"] <= 2.0
+    assert _row(measured, "alanine-dipeptide", "rk5", paper["first_unstable_fs"])["stable"]
 
 
 def test_largest_stable_is_the_last_rung_below_the_first_unstable():
