@@ -6,7 +6,7 @@ How an OpenMM user holds a linear triatomic (CO2) rigid, and what this integrato
   ``TwoParticleAverageSite`` (the usual rigid CO2 of OpenMM, since three collinear constrained
   particles have no stable constraint solution): a linear body of 5 degrees of freedom;
 * supported: three massive particles with the two bond constraints, listed as one rigid group
-  (``AxisIntegrator(bodies=...)``): a rigid rod (OpenMM's own integrators would let it bend);
+  (``AxisIntegrator(groups=...)``): a rigid rod (OpenMM's own integrators would let it bend);
 * refused, with the fix in the message: three massive particles with bond constraints only and no
   group (not rigid: bending is free), or with the end-to-end constraint too (a straight triangle,
   dependent constraints on which OpenMM's solver returns NaN).
@@ -161,7 +161,7 @@ def test_linear_co2_of_three_massive_sites_is_a_rod_only_as_a_group():
     positions = np.array(builder.positions)
     with pytest.raises(ValueError, match=r"lie on a line .* list the particles as one rigid group"):
         bodies_from_system(builder.system, positions)
-    integrator = AxisIntegrator(1.0 * unit.femtoseconds, method="splitting", bodies=molecules)
+    integrator = AxisIntegrator(1.0 * unit.femtoseconds, method="splitting", groups=molecules)
     context = builder.context(integrator)
     energies = _run(context, integrator, 40)
     assert integrator.degrees_of_freedom == 3 * 5
