@@ -9,13 +9,13 @@ and the System itself. The forces are the System's, on an OpenMM platform (there
 backend for an arbitrary System).
 
 The run's files (energies.csv, trajectory.dcd wrapped molecule by molecule, summary.json) need
-each molecule's particles consecutive in the System, as ``Modeller`` and ``ForceField`` make
-them; a System whose molecules are interleaved is refused with a one-line error.
+each molecule's particles consecutive in the System (in any order within it), as ``Modeller`` and
+``ForceField`` make them; a System whose molecules are interleaved is refused with a one-line error.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -145,15 +145,33 @@ def _start_velocities(
 def _make_box(system, topology, positions, velocities, temperature, seed, label) -> SystemBox:
     if not system.usesPeriodicBoundaryConditions():
         raise ValueError(f"{label}: the System is not periodic; the run writes a trajectory wrapped into its box")
-    found = bodies_from_system(system, positions)
-    if not found.identity_order:
-        first = int(np.flatnonzero(found.order != np.arange(found.n_particles))[0])
-        raise ValueError(
-            f"{label}: the particles of each molecule must be consecutive (particle {int(found.order[first])} "
-            f"belongs to the molecule before particle {first}); reorder the System, e.g. build it with Modeller"
-        )
+    found = _in_particle_order(bodies_from_system(system, positions), label)
     velocities = _start_velocities(system, positions, velocities, temperature, seed)
     return SystemBox(system, topology, np.asarray(positions, dtype=float), np.asarray(velocities), found, label)
+
+
+def _in_particle_order(found: SystemBodies, label: str) -> SystemBodies:
+    """The bodies with their sites in particle order (a virtual site between its parents, CO2's carbon).
+
+    Raises ValueError where a molecule's particles are not consecutive in the System.
+    """
+    if found.identity_order:
+        return found
+    bodies, start = [], 0
+    for body in found.bodies:
+        block = found.order[start : start + body.n_sites]
+        if not np.array_equal(np.sort(block), np.arange(start, start + body.n_sites)):
+            raise ValueError(
+                f"{label}: the particles of each molecule must be consecutive (molecule of particles "
+                f"{sorted(block.tolist())[:6]} is not); reorder the System, e.g. build it with Modeller"
+            )
+        permutation = np.argsort(block)
+        arrays = (body.masses[permutation], body.body_coordinates[permutation])
+        for array in arrays:
+            array.setflags(write=False)
+        bodies.append(replace(body, masses=arrays[0], body_coordinates=arrays[1]))
+        start += body.n_sites
+    return replace(found, bodies=bodies, order=np.arange(found.n_particles, dtype=np.int64))
 
 
 def load_system_box(

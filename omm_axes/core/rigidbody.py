@@ -277,7 +277,7 @@ class RigidBody:
 
     @property
     def n_massless(self) -> int:
-        """Number of massless (virtual) sites, always the last ones."""
+        """Number of massless (virtual) sites (the last ones of a body made by :meth:`with_massless_sites`)."""
         return int(np.count_nonzero(self.masses == 0))
 
     def with_massless_sites(self, positions: Any) -> RigidBody:

@@ -90,3 +90,57 @@ def test_bad_system_runs_are_refused_in_one_line(water_run, tmp_path, capsys, ex
     assert main(arguments) == 2
     error = capsys.readouterr().err
     assert message in error and error.count("\n") == 1
+
+
+def test_run_takes_a_system_of_linear_molecules_and_ions(tmp_path):
+    """CO2 with a virtual carbon (5 degrees of freedom each) and two ions, periodic, from XmlSerializer files."""
+    from tests.openmm.test_molecules import _Builder, _grid
+
+    builder = _Builder()
+    for center in _grid(6):
+        builder.co2_virtual_carbon(center + 0.3)
+    builder.ion(np.array([0.3, 1.4, 1.2]), 22.99, 1.0)
+    builder.ion(np.array([1.4, 0.3, 1.2]), 35.45, -1.0)
+    builder.nonbonded.setNonbondedMethod(openmm.NonbondedForce.CutoffPeriodic)
+    builder.nonbonded.setCutoffDistance(0.8)
+    builder.system.setDefaultPeriodicBoxVectors(openmm.Vec3(1.7, 0, 0), openmm.Vec3(0, 1.7, 0), openmm.Vec3(0, 0, 1.7))
+    context = builder.context(openmm.VerletIntegrator(1e-3))
+    (tmp_path / "system.xml").write_text(openmm.XmlSerializer.serialize(builder.system))
+    state = context.getState(getPositions=True, getVelocities=True)
+    (tmp_path / "state.xml").write_text(openmm.XmlSerializer.serialize(state))
+    folder = tmp_path / "run"
+    arguments = ["run", "--system", str(tmp_path / "system.xml"), "--state", str(tmp_path / "state.xml")]
+    arguments += ["--platform", "Reference", "--integrator", "splitting", "--timestep", "1", "--steps", "10"]
+    assert main(arguments + ["--report-interval", "5", "--output", str(folder)]) == 0
+    rows = list(csv.DictReader(open(folder / "energies.csv")))
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["molecules"] == 8
+    # Temperature over 6 x 5 + 2 x 3 = 36 degrees of freedom (no CMMotionRemover).
+    kinetic = float(rows[0]["kinetic_translational"]) + float(rows[0]["kinetic_rotational"])
+    gas_constant = openmm.unit.MOLAR_GAS_CONSTANT_R._value / 1000
+    assert float(rows[0]["temperature"]) == pytest.approx(2 * kinetic / (36 * gas_constant), rel=1e-10)
+
+
+def test_interleaved_molecules_are_refused_in_one_line(tmp_path):
+    from omm_axes.app.user_system import load_system_box
+
+    system = openmm.System()
+    for _ in range(4):
+        system.addParticle(14.0)
+    system.addConstraint(0, 2, 0.11)  # two diatomics whose particles alternate: 0 2 | 1 3
+    system.addConstraint(1, 3, 0.11)
+    system.setDefaultPeriodicBoxVectors(openmm.Vec3(2, 0, 0), openmm.Vec3(0, 2, 0), openmm.Vec3(0, 0, 2))
+    nonbonded = openmm.NonbondedForce()
+    nonbonded.setNonbondedMethod(openmm.NonbondedForce.CutoffPeriodic)
+    for _ in range(4):
+        nonbonded.addParticle(0.0, 0.3, 0.5)
+    system.addForce(nonbonded)
+    positions = np.array([[0.5, 0.5, 0.5], [1.5, 1.5, 1.5], [0.61, 0.5, 0.5], [1.61, 1.5, 1.5]])
+    context = openmm.Context(system, openmm.VerletIntegrator(1e-3), openmm.Platform.getPlatformByName("Reference"))
+    context.setPositions(positions)
+    (tmp_path / "system.xml").write_text(openmm.XmlSerializer.serialize(system))
+    (tmp_path / "state.xml").write_text(openmm.XmlSerializer.serialize(context.getState(getPositions=True)))
+    with pytest.raises(
+        ValueError, match=r"particles of each molecule must be consecutive \(molecule of particles \[0, 2\]"
+    ):
+        load_system_box(tmp_path / "system.xml", tmp_path / "state.xml")

@@ -222,3 +222,15 @@ def test_refusal_reaches_the_integrator_before_any_step():
     context.setPositions(positions)
     with pytest.raises(ValueError, match="virtual site 17"):
         integrator.step(1)
+
+
+def test_explicit_groups_carry_the_virtual_sites_of_their_particles():
+    system, positions = _system(2)
+    plain = bodies_from_system(system, positions, groups=[[0, 1, 2], [8, 9, 10]])
+    listed = bodies_from_system(system, positions, groups=[list(range(8)), list(range(8, 16))])
+    for found in (plain, listed):
+        assert [b.n_massless for b in found.bodies] == [5, 5]
+        np.testing.assert_array_equal(found.order, np.arange(16))
+    np.testing.assert_allclose(plain.bodies[0].body_coordinates, listed.bodies[0].body_coordinates, atol=1e-15)
+    with pytest.raises(ValueError, match="virtual site 3 is listed in rigid group 1"):
+        bodies_from_system(system, positions, groups=[[0, 1, 2], [8, 9, 10, 3]])
