@@ -150,10 +150,13 @@ def test_generalized_forces_match_finite_differences_of_the_energy_in_rigid_body
         assert not np.allclose(raw_center[b], center_forces[b], rtol=1e-3)  # the double count
 
 
-@pytest.mark.parametrize("method", ["paper", "splitting"])
-def test_integrator_keeps_virtual_sites_exact_and_conserves_energy(method):
+@pytest.mark.parametrize(
+    ("method", "form"),
+    [("paper", "lagrangian"), ("paper", "hamiltonian"), ("splitting", "lagrangian"), ("rk4", "lagrangian")],
+)
+def test_integrator_keeps_virtual_sites_exact_and_conserves_energy(method, form):
     system, positions = _system(3, seed=4)
-    integrator = AxisIntegrator(0.5 * unit.femtoseconds, method=method)
+    integrator = AxisIntegrator(0.5 * unit.femtoseconds, method=method, form=form)
     context = openmm.Context(system, integrator, openmm.Platform.getPlatformByName("Reference"))
     context.setPositions(positions)
     context.setVelocitiesToTemperature(300.0, 1)
