@@ -1,4 +1,4 @@
-"""The comparison with OpenMM's Verlet runs (quick mode) and measures what it claims."""
+"""The comparison with OpenMM's Verlet (from the ``validation`` run) and what it claims."""
 
 from __future__ import annotations
 
@@ -6,25 +6,17 @@ import json
 
 from omm_axes_validation.compare import INTEGRATORS, largest_stable, scan_run
 
-from omm_axes.app.cli import main
 
-
-def test_quick_comparison_writes_runs_and_figures(tmp_path):
-    assert main(["compare", "--quick", "--output", str(tmp_path)]) == 0
-    report = json.loads((tmp_path / "compare.json").read_text())
+def test_comparison_writes_runs_and_figures(validation):
+    report = json.loads((validation.folder / "compare.json").read_text())
+    assert report["quick"] == validation.quick
     assert {row["integrator"] for row in report["runs"]} == set(INTEGRATORS)
+    measured = {"rel_energy_range", "rel_drift_per_ns", "max_constraint_error", "steps_per_s"}
     for row in report["runs"]:
-        assert {
-            "integrator",
-            "molecules",
-            "dt_fs",
-            "steps",
-            "rel_energy_range",
-            "rel_drift_per_ns",
-            "max_constraint_error",
-            "steps_per_s",
-        } <= set(row)
-    assert (tmp_path / "compare_energy.png").stat().st_size > 1000
+        # A run that blew up says why instead of what it measured.
+        outcome = {"reason"} if "reason" in row else measured
+        assert {"integrator", "molecules", "dt_fs", "steps"} | outcome <= set(row)
+    assert (validation.folder / "compare_energy.png").stat().st_size > 1000
     agreement = report["short_time_agreement"]
     assert agreement["max_site_difference_nm"][1] < 1e-6  # the common trajectory at 0.25 fs
 
