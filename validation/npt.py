@@ -209,16 +209,20 @@ def _system(box: PropaneBox, settings: Settings, pressure: float, thermostat: bo
     return system, topology, positions
 
 
-def _axis_langevin(settings: Settings):
+def _langevin_class() -> Any:
+    """``omm_axes.AxisLangevinIntegrator`` (shaped like OpenMM's), or a one-line exit where this version lacks it."""
+    import omm_axes
+
     try:
-        from omm_axes.openmm.integrator import AxisLangevinIntegrator  # type: ignore[attr-defined]
-    except ImportError:
+        return omm_axes.AxisLangevinIntegrator
+    except AttributeError:
         raise SystemExit(
             "AxisLangevinIntegrator is not in this version of omm_axes: use --thermostat andersen"
         ) from None
-    integrator = AxisLangevinIntegrator(
-        settings.temperature, settings.friction, settings.timestep_fs * 1e-3, method="splitting"
-    )
+
+
+def _axis_langevin(settings: Settings):
+    integrator = _langevin_class()(settings.temperature, settings.friction, settings.timestep_fs * 1e-3)
     integrator.setRandomNumberSeed(settings.seed)
     return integrator
 
@@ -367,6 +371,8 @@ def ensemble_check(first: Any, second: Any, pressures: tuple[float, float], temp
 
 def run(settings: Settings) -> dict:
     """All three parts."""
+    if settings.thermostat == "langevin":
+        _langevin_class()  # before any run
     report: dict[str, Any] = {"settings": dataclasses.asdict(settings), "ideal_gas": []}
     for n_molecules, n_free in settings.ideal_gases:
         for adaptive in (False, True):

@@ -469,3 +469,33 @@ def test_other_between_step_forces_are_refused_at_the_first_step(force):
         simulation.step(1)
     assert "\n" not in str(raised.value)
     assert simulation.context.getStepCount() == 0
+
+
+def test_water_with_virtual_sites_and_ions_under_the_barostat_and_the_remover():
+    """TIP4P-Ew (a massless M site on each body) with ions: volume moves scale the centres of mass, the
+    M sites stay where their definitions put them, the remover keeps the momentum at zero."""
+    from omm_axes.models.water import build_water_box
+
+    water = build_water_box("tip4pew", 30, ion_pairs=1, max_iterations=100, platform="Reference")
+    assert any(isinstance(force, openmm.CMMotionRemover) for force in water.system.getForces())
+    barostat = openmm.MonteCarloBarostat(1 * unit.bar, 300 * unit.kelvin, 2)
+    barostat.setRandomNumberSeed(5)
+    water.system.addForce(barostat)
+    integrator = AxisIntegrator(2 * unit.femtoseconds, "splitting")
+    simulation = Simulation(water.topology, water.system, integrator, _platform())
+    simulation.context.setPositions(water.positions)
+    simulation.context.setVelocitiesToTemperature(300 * unit.kelvin, 2)
+    velocities = simulation.context.getState(getVelocities=True).getVelocities(asNumpy=True)._value
+    simulation.context.setVelocities(velocities + np.array([1.0, 0.0, 0.0]))  # a kick of 1 nm/ps
+    masses = _masses(simulation.system)
+    start = _volume(simulation)
+    simulation.step(40)
+    assert integrator.diagnostics()["barostat_accepted"] > 0 and _volume(simulation) != start
+    # Removed before each step; PME's forces do not sum to zero, so one step leaves h * sum F of momentum
+    # (about 1e-3 here), six orders below the kick's sum m = 550 dalton nm/ps.
+    velocities = simulation.context.getState(getVelocities=True).getVelocities(asNumpy=True)._value
+    assert np.abs(masses @ velocities).max() < 1e-5 * masses.sum()
+    positions = simulation.context.getState(getPositions=True).getPositions(asNumpy=True)._value
+    simulation.context.computeVirtualSites()
+    placed = simulation.context.getState(getPositions=True).getPositions(asNumpy=True)._value
+    np.testing.assert_allclose(positions, placed, rtol=0, atol=1e-12)
