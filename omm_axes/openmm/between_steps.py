@@ -265,7 +265,8 @@ class MonteCarloVolumeMove:
     def _metropolis(self, box: np.ndarray, volume: float, new_volume: float, acceptance_draw: float) -> bool:
         """Scale the box and the centres to ``new_volume``; keep the move by Metropolis or undo it."""
         context, dynamics = self.context, self.dynamics
-        initial_energy = dynamics.potential_energy()
+        # Evaluated afresh (not the dynamics' cached energy): the box may have changed since it was cached.
+        initial_energy, _ = dynamics.forces.compute(dynamics.site_positions())
         length_scale = (new_volume / volume) ** (1.0 / 3.0)
         state = dynamics.state
         trial_sites = dynamics.bodies.site_positions(length_scale * state.centers, state.axes)
