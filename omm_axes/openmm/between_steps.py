@@ -35,7 +35,8 @@ and the scheme's history, and only the integrator knows those.
   predictor-corrector starts again with its Runge-Kutta start (its Nordsieck vector holds the
   derivatives of a trajectory that the move has ended; no transformation of it is exact). The
   restart is correct but costs the start's evaluations (``start_substeps`` x 6 x
-  ``start_intervals``, 48 by default) per accepted move: use ``method="splitting"`` for NPT.
+  ``start_intervals`` and one to switch over: with the defaults 47 more than the 2 steps it
+  spans) per accepted move: use ``method="splitting"`` for NPT.
   ``setScaleMoleculesAsRigid(False)`` (scaling every particle) cannot keep bodies rigid and is
   refused. With bonds between bodies OpenMM's molecules are the bonded clusters; here each body
   is scaled on its own, which is a valid move with its own N.
