@@ -499,3 +499,23 @@ def test_water_with_virtual_sites_and_ions_under_the_barostat_and_the_remover():
     simulation.context.computeVirtualSites()
     placed = simulation.context.getState(getPositions=True).getPositions(asNumpy=True)._value
     np.testing.assert_allclose(positions, placed, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["paper", "splitting"])
+def test_an_accepted_move_restarts_the_paper_scheme_and_only_refreshes_the_splitting_forces(method):
+    barostat = openmm.MonteCarloBarostat(1000 * unit.bar, 300 * unit.kelvin, 1000)  # no move within the steps
+    barostat.setRandomNumberSeed(6)
+    integrator = AxisIntegrator(2.1 * unit.femtoseconds, method)
+    simulation, _ = _simulation(integrator, barostat)
+    simulation.step(5)  # past the paper scheme's start
+    dynamics = integrator.dynamics
+    assert dynamics.next_timestep == pytest.approx(0.0021)
+    move = MonteCarloVolumeMove(barostat, simulation.context, dynamics, integrator)
+    evaluations = dynamics.diagnostics()["force_evaluations"]
+    while not move.attempt():
+        pass
+    after = dynamics.diagnostics()["force_evaluations"]
+    if method == "paper":
+        assert dynamics.next_timestep == pytest.approx(0.0021 / 4) and after == evaluations
+    else:
+        assert dynamics.next_timestep == pytest.approx(0.0021) and after == evaluations + 1
