@@ -21,6 +21,7 @@ from omm_axes.core import correction as corr
 from omm_axes.core import equations as eq
 from omm_axes.core.checkpoint import DynamicsCheckpoint, HistoryLayout
 from omm_axes.core.forms import FORMS, PositionCorrection
+from omm_axes.core.kernels import CompiledForm, resolve_kernels
 from omm_axes.core.rigidbody import RigidBody, RigidBodySet
 from omm_axes.core.schemes import Scheme, make_method, system_arguments
 from omm_axes.core.settings import DynamicsSettings, validate_settings
@@ -138,6 +139,10 @@ class AxisDynamics:
     method_options : dict, optional
         Passed to the scheme (e.g. ``variant``, ``order``, ``corrector_iterations`` of the
         predictor-corrector).
+    kernels : {"auto", "numba", "numpy"}
+        Per-step work compiled with numba (:mod:`omm_axes.core.kernels`; the same equations,
+        results equal to round-off) or the NumPy reference; ``"auto"`` takes numba when it can be
+        imported.
 
     Examples
     --------
@@ -162,8 +167,11 @@ class AxisDynamics:
         form: str = "lagrangian",
         correction: str | None = "paper",
         method_options: dict[str, Any] | None = None,
+        kernels: str = "auto",
     ):
         body_set = bodies if isinstance(bodies, RigidBodySet) else RigidBodySet(list(bodies))
+        #: ``"numba"`` or ``"numpy"``: which implementation of the per-step work runs.
+        self.kernels = resolve_kernels(kernels)
         backend = as_force_backend(forces)
         self.settings: DynamicsSettings = validate_settings(
             method,
@@ -175,6 +183,8 @@ class AxisDynamics:
             method_options,
         )
         self.form = FORMS[form](body_set, backend)
+        if self.kernels == "numba":
+            self.form.compiled = CompiledForm(self.form)
         self._method_settings = self._scheme_arguments()
         self._method: Scheme = make_method(**self._method_settings)
         self.bodies = body_set
@@ -377,6 +387,8 @@ class AxisDynamics:
         if steps < 0:
             raise ValueError(f"steps must be non-negative, got {steps}")
         pairs = self.form.pairs
+        # The checks, the correction and the completion in one compiled pass (the exact correction stays in NumPy).
+        compiled_finish = self.form.compiled is not None and self.correction != "exact"
         for done in range(1, steps + 1):
             h = self._method.next_timestep
             try:
@@ -386,29 +398,55 @@ class AxisDynamics:
                         raw = self._method.advance(self.form.derivative, self._y)
                     except FloatingPointError as error:
                         raise self._diverged(h, f"{error}") from error
-                    self._check_step(raw, h)
+                    finished = self._finish_compiled(raw, h) if compiled_finish else None
+                    if finished is None:
+                        self._check_step(raw, h)
             except BaseException:
                 # The scheme updates its history in place: start it afresh from the stored state
                 # (also after an interrupt inside a force evaluation).
                 self._method = make_method(**self._method_settings)
                 raise
-            _, _, raw_axes, _ = self.form.unpack(raw)
-            gram = row_dots(raw_axes, raw_axes)
-            self._deviation_before = corr.max_constraint_deviation(raw_axes, pairs, gram)
-            self._max_deviation_before = max(self._max_deviation_before, self._deviation_before)
-            self._corrected_deviation = None
-            correction = None if self._position_correction is None else self._correct_positions
-            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-                corrected = self.form.correct(raw, correction, gram)
-            if not math.isfinite(corrected.sum()):
-                self._method = make_method(**self._method_settings)
-                raise self._diverged(h, "the correction of the step's result is not finite")
+            if finished is not None:
+                corrected = finished
+            else:
+                _, _, raw_axes, _ = self.form.unpack(raw)
+                gram = row_dots(raw_axes, raw_axes)
+                self._deviation_before = corr.max_constraint_deviation(raw_axes, pairs, gram)
+                self._max_deviation_before = max(self._max_deviation_before, self._deviation_before)
+                self._corrected_deviation = None
+                correction = None if self._position_correction is None else self._correct_positions
+                with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                    corrected = self.form.correct(raw, correction, gram)
+                if not math.isfinite(corrected.sum()):
+                    self._method = make_method(**self._method_settings)
+                    raise self._diverged(h, "the correction of the step's result is not finite")
             self._method.accept(corrected)
             self.time += h
             self.step_count += 1
             self._set_y(corrected, self._corrected_deviation)
             if progress is not None:
                 progress(done, steps)
+
+    def _finish_compiled(self, raw: NDArray, h: float) -> NDArray:
+        """The checks of :meth:`_check_step`, the correction and the completion of ``raw`` in one compiled pass."""
+        compiled = self.form.compiled
+        corrected = compiled.finish(
+            np.ascontiguousarray(raw), self._y, self.correction is not None, self.form.second_order
+        )
+        total, moved, turned, before, after, total_corrected = compiled.figures
+        if not math.isfinite(total):
+            raise self._diverged(h, "the state became non-finite")
+        moved += turned
+        if moved > MAX_STEP_DISPLACEMENT:
+            raise self._diverged(h, f"a site moved up to {moved:.3g} nm in one step")
+        if before > MAX_DEVIATION_BEFORE_CORRECTION:
+            raise self._diverged(h, f"the axes came out {before:.2g} from orthonormal (max |u_i.u_j - delta_ij|)")
+        if not math.isfinite(total_corrected):
+            raise self._diverged(h, "the correction of the step's result is not finite")
+        self._deviation_before = float(before)
+        self._max_deviation_before = max(self._max_deviation_before, self._deviation_before)
+        self._corrected_deviation = float(after)
+        return corrected
 
     def _diverged(self, h: float, detail: str) -> IntegrationError:
         return IntegrationError(self.step_count + 1, self.time, h, detail, self._largest_site_speed())

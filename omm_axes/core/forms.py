@@ -54,6 +54,8 @@ class Form(ABC):
         self._bounds = tuple(int(v) for v in np.cumsum(self._sizes)[:-1])
         self.pairs = corr.pair_mask(bodies.dynamical)  # computed once: every correction call needs it
         self.force_evaluations = 0
+        #: The compiled kernels of this form (a :class:`~omm_axes.core.kernels.CompiledForm`), or None for NumPy.
+        self.compiled: Any = None
         rows = np.repeat(bodies.dynamical[:, :, None], 3, axis=2).ravel()
         self._compact_masks = {
             "state": np.concatenate([np.ones(6 * n, dtype=bool), rows, rows]),
@@ -181,6 +183,8 @@ class LagrangianForm(Form):
         return center_velocities, axes_velocity
 
     def derivative(self, y: NDArray) -> NDArray:
+        if self.compiled is not None:
+            return self.compiled.lagrangian_derivative(y)
         centers, center_velocities, axes, axes_velocity = self.unpack(y)
         center_forces, axis_forces = self.generalized_forces(centers, axes)
         b = self.bodies
@@ -242,6 +246,8 @@ class HamiltonianForm(Form):
         return momentum / self.bodies.masses[:, None], velocity
 
     def derivative(self, y: NDArray) -> NDArray:
+        if self.compiled is not None:
+            return self.compiled.hamiltonian_derivative(y)
         centers, momentum, axes, momenta = self.unpack(y)
         center_forces, axis_forces = self.generalized_forces(centers, axes)
         b = self.bodies

@@ -118,8 +118,9 @@ class _PaperMethod:
         return scheme.layout_for(given["start_steps"], given["order"], given["corrector_iterations"])
 
     def system_arguments(self, system: Any, variant: str = "gear", **_: Any) -> dict[str, Any]:
-        """Gear's scheme takes the form's (q, v) layout."""
-        return {"layout": system.second_order_layout} if variant == "gear" else {}
+        """Gear's scheme takes the form's (q, v) layout; both take the form's compiled kernels (None: NumPy)."""
+        compiled = {"compiled": getattr(system, "compiled", None)}
+        return {"layout": system.second_order_layout, **compiled} if variant == "gear" else compiled
 
 
 class _SplittingMethod:

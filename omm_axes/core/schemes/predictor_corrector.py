@@ -61,6 +61,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from fractions import Fraction
 from math import factorial
+from typing import Any
 
 import numpy as np
 from numpy.polynomial import polynomial as poly
@@ -220,6 +221,7 @@ class PredictorCorrector:
         corrector_iterations: int | None = None,
         start_tableau: ButcherTableau = RK5,
         layout: SecondOrderLayout | None = None,
+        compiled: Any = None,
     ):
         start_steps, order, corrector_iterations = self._checked(start_steps, order, corrector_iterations)
         self.timestep = float(timestep)
@@ -229,6 +231,8 @@ class PredictorCorrector:
         self.corrector_iterations = corrector_iterations
         self.start_tableau = start_tableau
         self.layout = layout  # used by second-order variants
+        # The form's compiled kernels (omm_axes.core.kernels.CompiledForm), or None for the NumPy steps.
+        self.compiled = compiled
         self._layout_checked = False
         self._l = self._corrector_vector()
         self._start_derivatives: list[NDArray] = []
@@ -419,6 +423,11 @@ class GearPredictorCorrector(PredictorCorrector):
             raise RuntimeError("advance() again before accept(): the history is updated in place; make a new scheme")
         layout, h = self._layout(y.size), self.timestep
         z = self._history()  # updated in place: predicted, then corrected
+        if self.compiled is not None and self.corrector_iterations == 1:
+            # The same PEC step, prediction and correction each one compiled pass over the bodies.
+            raw = self.compiled.gear_step(z, self._l, h)
+            self._pending = z
+            return raw
         predict_in_place(z)
         predicted = z.copy() if self.corrector_iterations > 1 else z
         for iteration in range(self.corrector_iterations):
@@ -482,6 +491,10 @@ class AdamsPredictorCorrector(PredictorCorrector):
         self._began(nordsieck)
 
     def _step(self, derivative: Derivative, y: NDArray) -> NDArray:
+        if self.compiled is not None:
+            corrected = self.compiled.adams_step(self._history(), self._l, self.timestep, self.corrector_iterations)
+            self._pending = corrected
+            return corrected[0].copy()
         predicted = self._history().copy()
         predict_in_place(predicted)
         corrected = predicted

@@ -76,6 +76,8 @@ class SplittingScheme:
         self._linear = system.bodies.n_axes == 1
         self._row: NDArray[np.float64] | None = None  # (F_R, L_k, F_k, 0) at the start of the next step
         self._raw: sp.SplittingState | None = None  # the uncorrected end of the step just advanced
+        self._pending_row: NDArray[np.float64] | None = None  # the row of a compiled step just advanced
+        self._sequence = np.array(sp.ROTOR_SEQUENCE, dtype=float)
         self._steps_taken = 0
 
     @classmethod
@@ -120,7 +122,16 @@ class SplittingScheme:
         return sp.SplittingState(centers, momenta, axes, angular, center_forces, axis_forces)
 
     def advance(self, derivative: Derivative, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        """y one step ahead (u-dot from the new L_k); ``derivative`` is not used, the system's forces are."""
+        """y one step ahead (u-dot from the new L_k); ``derivative`` is not used, the system's forces are.
+
+        With the system's compiled kernels (``system.compiled``) and a history row, the same step
+        runs as one compiled pass per stage (:meth:`~omm_axes.core.kernels.CompiledForm.splitting_step`).
+        """
+        compiled = getattr(self.system, "compiled", None)
+        if compiled is not None and self._row is not None:
+            raw_y, self._pending_row = compiled.splitting_step(y, self._row, self.timestep, self._sequence)
+            self._raw = None
+            return raw_y
         raw = sp.splitting_step(self._state(y), self.system.generalized_forces, self.bodies, self.timestep)
         self._raw = raw
         center_velocities, axes_velocity = sp.state_velocities(raw, self.bodies)
@@ -128,6 +139,10 @@ class SplittingScheme:
 
     def accept(self, y: NDArray[np.float64]) -> None:
         """Keep the step's forces and angular momenta (in the space frame for linear bodies) as the history row."""
+        if self._pending_row is not None:
+            self._row, self._pending_row = self._pending_row, None
+            self._steps_taken += 1
+            return
         if self._raw is None:
             raise RuntimeError("accept() follows advance(): there is no step to accept")
         raw, self._raw = self._raw, None
@@ -154,6 +169,7 @@ class SplittingScheme:
         rows = history.start_derivatives
         self._row = np.array(rows[0], dtype=float) if rows else None
         self._raw = None
+        self._pending_row = None
         self._steps_taken = int(history.steps_taken)
 
 

@@ -1,0 +1,273 @@
+"""Compiled per-body kernels for the per-step path, and the choice between them and NumPy.
+
+The NumPy implementation of :mod:`omm_axes.core` is the reference; this package adds the same
+per-step work compiled with numba, one loop over the bodies per stage, so that a step costs a few
+passes over contiguous arrays instead of a few dozen NumPy calls on stacks of 3 x 3 matrices
+(``_compiled`` holds the kernels). :class:`CompiledForm` drives them for a form:
+
+* the paper scheme, Lagrangian form (Gear): prediction and site positions in one pass, then the
+  generalized forces, multipliers, accelerations and the corrector in one pass;
+* the paper scheme, Hamiltonian form (Adams, P(EC)^m): prediction and sites, then per corrector
+  iteration the derivative (3.21) and the corrected history with the next sites;
+* the derivative of either form alone (the Runge-Kutta start, ``rk4``, ``rk5``);
+* the splitting scheme: its state, kick, free flow (translation and rotor flows), sites,
+  generalized forces and output, each one pass and each a separate call, so that a thermostat's
+  momentum update (a cheap NumPy operation on ``SplittingBuffers.momenta`` and ``.angular``) can go
+  between them;
+* the end of every step: the divergence checks, the section-4 correction to round-off, the
+  completion of the non-dynamical axes and the deviations, in one pass (the ``"exact"``
+  correction stays in NumPy).
+
+Choice: ``kernels="auto"`` (numba if it can be imported, else NumPy), ``"numba"`` (an error if it
+cannot be imported) or ``"numpy"``. Gear's scheme with more than one corrector iteration keeps
+NumPy's corrector (its prediction-correction is then not one pass); everything else a form or
+scheme does per step runs compiled.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from omm_axes.core import equations as eq
+from omm_axes.forces import forces_only
+
+__all__ = [
+    "KERNELS",
+    "CompiledForm",
+    "SplittingBuffers",
+    "numba_available",
+    "resolve_kernels",
+]
+
+#: The choices of the ``kernels`` option.
+KERNELS = ("auto", "numba", "numpy")
+
+_module: Any = None
+
+
+def _load() -> Any:
+    """The compiled kernels module, or None if numba cannot be imported."""
+    global _module
+    if _module is None:
+        try:
+            _module = importlib.import_module("omm_axes.core.kernels._compiled")
+        except ImportError:
+            _module = False
+    return _module or None
+
+
+def numba_available() -> bool:
+    """Whether numba can be imported (and so the compiled kernels used)."""
+    return _load() is not None
+
+
+def resolve_kernels(kernels: str) -> str:
+    """``"numba"`` or ``"numpy"`` for a choice of :data:`KERNELS`; raises ValueError naming the fix."""
+    if kernels not in KERNELS:
+        raise ValueError(f"unknown kernels {kernels!r}; choose one of: {', '.join(KERNELS)}")
+    if kernels == "numpy":
+        return "numpy"
+    if numba_available():
+        return "numba"
+    if kernels == "numba":
+        raise ValueError("kernels='numba' needs numba, which cannot be imported: pip install numba, or use 'numpy'")
+    return "numpy"
+
+
+@dataclass
+class SplittingBuffers:
+    """The splitting scheme's state during a compiled step, one row per body (MD units).
+
+    ``centers`` R (n, 3) nm, ``momenta`` P (n, 3) dalton nm/ps, ``axes`` (n, 3, 3), ``angular``
+    body-frame L_k (n, 3) dalton nm^2/ps, ``center_forces`` F_R (n, 3) and ``axis_forces`` F_k
+    (n, 3, 3) at (R, U). Reused from step to step.
+    """
+
+    n_bodies: int
+    centers: NDArray[np.float64] = field(init=False)
+    momenta: NDArray[np.float64] = field(init=False)
+    axes: NDArray[np.float64] = field(init=False)
+    angular: NDArray[np.float64] = field(init=False)
+    center_forces: NDArray[np.float64] = field(init=False)
+    axis_forces: NDArray[np.float64] = field(init=False)
+
+    def __post_init__(self) -> None:
+        n = self.n_bodies
+        self.centers, self.momenta, self.angular, self.center_forces = (np.zeros((n, 3)) for _ in range(4))
+        self.axes, self.axis_forces = np.zeros((n, 3, 3)), np.zeros((n, 3, 3))
+
+
+class CompiledForm:
+    """The compiled per-step work of a form (:class:`~omm_axes.core.forms.Form`): its bodies and forces.
+
+    Parameters
+    ----------
+    form : Form
+        Its bodies give the constant arrays (made contiguous here), its force backend the site
+        forces, and its ``force_evaluations`` counts every evaluation made here.
+    """
+
+    def __init__(self, form: Any):
+        kernels = _load()
+        if kernels is None:
+            raise ValueError("the compiled kernels need numba, which cannot be imported: pip install numba")
+        self._k = kernels
+        self.form = form
+        bodies = form.bodies
+        n = bodies.n_bodies
+        self.n_bodies = n
+        self.coordinates = np.ascontiguousarray(bodies.body_coordinates, dtype=float)
+        self.site_start = np.ascontiguousarray(np.append(bodies.site_start, bodies.n_sites), dtype=np.int64)
+        self.masses = np.ascontiguousarray(bodies.masses, dtype=float)
+        self.lambdas = np.ascontiguousarray(bodies.lambdas, dtype=float)
+        self.inertia = np.ascontiguousarray(bodies.moments_of_inertia, dtype=float)
+        self.n_axes = np.ascontiguousarray(bodies.n_axes, dtype=np.int64)
+        c = eq.multiplier_coefficients(bodies.lambdas, bodies.dynamical)
+        self._coefficients = tuple(
+            np.ascontiguousarray(a, dtype=float) for a in (c.velocity, c.force_of_i, c.force_of_k, c.inverse_lambdas)
+        )
+        self.weights = np.ascontiguousarray(eq.pair_weights(bodies.lambdas, bodies.dynamical), dtype=float)
+        radii = np.zeros(n)
+        np.maximum.at(radii, bodies.site_body, np.linalg.norm(bodies.body_coordinates, axis=1))
+        self.radii = radii
+        self.sites = np.zeros((bodies.n_sites, 3))
+        self.figures = np.zeros(6)
+        self.splitting = SplittingBuffers(n)
+
+    # -- forces ----------------------------------------------------------------------------------
+
+    def site_forces(self) -> NDArray[np.float64]:
+        """The backend's site forces at :attr:`sites` (one evaluation, counted), C-contiguous float64."""
+        self.form.force_evaluations += 1
+        forces = forces_only(self.form.forces, self.sites)
+        if not (forces.flags.c_contiguous and forces.dtype == np.float64):
+            forces = np.ascontiguousarray(forces, dtype=np.float64)
+        return forces
+
+    def _evaluate_sites(self, y: NDArray) -> NDArray[np.float64]:
+        n = self.n_bodies
+        self._k.site_positions(y, 0, y, 6 * n, self.coordinates, self.site_start, self.sites)
+        return self.site_forces()
+
+    # -- derivatives -----------------------------------------------------------------------------
+
+    def lagrangian_derivative(self, y: NDArray) -> NDArray[np.float64]:
+        """f(y) of the Lagrangian form, a new array (the same as ``LagrangianForm.derivative``)."""
+        y = np.ascontiguousarray(y, dtype=float)
+        out = np.empty_like(y)
+        self._k.lagrangian_derivative(
+            y, self._evaluate_sites(y), self.coordinates, self.site_start, self.masses, *self._coefficients, out
+        )
+        return out
+
+    def hamiltonian_derivative(self, y: NDArray) -> NDArray[np.float64]:
+        """f(y) of the Hamiltonian form, a new array (the same as ``HamiltonianForm.derivative``)."""
+        y = np.ascontiguousarray(y, dtype=float)
+        out = np.empty_like(y)
+        self._k.hamiltonian_derivative(
+            y,
+            self._evaluate_sites(y),
+            self.coordinates,
+            self.site_start,
+            self.masses,
+            self.lambdas,
+            self.n_axes,
+            self.weights,
+            out,
+        )
+        return out
+
+    def _derivative_into(self, y: NDArray, site_forces: NDArray, out: NDArray) -> None:
+        """The form's f(y) into ``out``, from the site forces at y's sites."""
+        k = self._k
+        if self.form.name == "lagrangian":
+            k.lagrangian_derivative(
+                y, site_forces, self.coordinates, self.site_start, self.masses, *self._coefficients, out
+            )
+        else:
+            k.hamiltonian_derivative(
+                y, site_forces, self.coordinates, self.site_start, self.masses, self.lambdas, self.n_axes,
+                self.weights, out,
+            )  # fmt: skip
+
+    # -- the paper scheme --------------------------------------------------------------------------
+
+    def gear_step(self, history: NDArray, corrector: NDArray, timestep: float) -> NDArray[np.float64]:
+        """One PEC step of Gear's scheme on the Nordsieck ``history`` of q = (R, U) (in place); returns raw y."""
+        k = self._k
+        k.gear_predict_sites(history, self.coordinates, self.site_start, self.sites)
+        y = np.empty(24 * self.n_bodies)
+        k.gear_correct(
+            history,
+            corrector,
+            timestep,
+            self.site_forces(),
+            self.coordinates,
+            self.site_start,
+            self.masses,
+            *self._coefficients,
+            y,
+        )
+        return y
+
+    def adams_step(
+        self, history: NDArray, corrector: NDArray, timestep: float, iterations: int
+    ) -> NDArray[np.float64]:
+        """P(EC)^m of the Adams scheme on the Nordsieck ``history`` of y (either form); returns the corrected one."""
+        k = self._k
+        predicted = np.empty_like(history)
+        k.adams_predict_sites(history, predicted, self.coordinates, self.site_start, self.sites)
+        corrected = np.empty_like(history)
+        derivative = np.empty(history.shape[1])
+        for iteration in range(iterations):
+            state = corrected[0] if iteration else predicted[0]
+            self._derivative_into(state, self.site_forces(), derivative)
+            k.adams_correct(
+                predicted, corrector, timestep, derivative, corrected, self.coordinates, self.site_start, self.sites
+            )
+        return corrected
+
+    # -- the end of a step ---------------------------------------------------------------------------
+
+    def finish(self, raw: NDArray, old: NDArray, correct: bool, lagrangian: bool) -> NDArray[np.float64]:
+        """Correct and complete ``raw``; :attr:`figures` then holds the checks (see ``_compiled.finish_step``)."""
+        out = np.empty_like(raw)
+        self._k.finish_step(raw, old, self.radii, self.n_axes, correct, lagrangian, out, self.figures)
+        return out
+
+    # -- the splitting scheme --------------------------------------------------------------------------
+
+    def splitting_step(
+        self, y: NDArray, row: NDArray, timestep: float, sequence: NDArray
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """K(h/2) D(h) K(h/2) from the corrected y and the history row; returns (raw y, new row).
+
+        Each stage is one kernel call on :attr:`splitting` (a :class:`SplittingBuffers`).
+        """
+        k, s = self._k, self.splitting
+        k.splitting_state(
+            y, row, self.masses, self.n_axes, s.centers, s.momenta, s.axes, s.angular, s.center_forces, s.axis_forces
+        )
+        half = 0.5 * timestep
+        k.kick(s.momenta, s.angular, s.axes, s.center_forces, s.axis_forces, self.n_axes, half)
+        k.rotor_translation_flow(
+            s.centers, s.momenta, s.axes, s.angular, self.masses, self.inertia, self.lambdas, self.n_axes, sequence,
+            timestep,
+        )  # fmt: skip
+        k.site_positions(
+            s.centers.reshape(-1), 0, s.axes.reshape(-1), 0, self.coordinates, self.site_start, self.sites
+        )
+        k.generalized_forces(self.site_forces(), self.coordinates, self.site_start, s.center_forces, s.axis_forces)
+        k.kick(s.momenta, s.angular, s.axes, s.center_forces, s.axis_forces, self.n_axes, half)
+        raw = np.empty(24 * self.n_bodies)
+        new_row = np.empty(24 * self.n_bodies)
+        k.splitting_output(
+            s.centers, s.momenta, s.axes, s.angular, s.center_forces, s.axis_forces, self.masses, self.inertia,
+            self.n_axes, raw, new_row,
+        )  # fmt: skip
+        return raw, new_row

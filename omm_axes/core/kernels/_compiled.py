@@ -1,0 +1,645 @@
+"""The per-body kernels, compiled with numba (imported only where numba is installed).
+
+Every kernel is one loop over the bodies, each body's work done in registers and small local
+arrays, on C-contiguous float64 arrays. State vectors are passed flat with the offsets of their
+blocks (for n bodies: centres at ``c``, the axes at ``u``, as in the layouts of
+:mod:`omm_axes.core.forms`), so one compiled version serves every layout. The equations are those
+of the NumPy reference, whose modules derive them: site positions (2.14) and generalized forces
+(3.8) of :mod:`omm_axes.core.rigidbody`; accelerations (3.11), (3.13)-(3.14) and Hamilton's
+equations (3.21) of :mod:`omm_axes.core.equations`; the correction (4.1)-(4.4) and the completion of
+:mod:`omm_axes.core.correction`; the sub-flows of :mod:`omm_axes.core.splitting`. Only the order
+of the floating-point sums differs from the reference, so results agree to round-off.
+
+``cache=True``: the machine code is written next to this module on first use and loaded from
+there afterwards, so only the first run of an installation pays the compilation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+__all__ = [
+    "adams_correct",
+    "adams_predict_sites",
+    "finish_step",
+    "gear_correct",
+    "gear_predict_sites",
+    "generalized_forces",
+    "hamiltonian_derivative",
+    "kick",
+    "lagrangian_derivative",
+    "rotor_translation_flow",
+    "site_positions",
+    "splitting_output",
+    "splitting_state",
+]
+
+_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+#: The paper correction stops below this deviation (as ``correction.ROUND_OFF_DEVIATION``).
+_ROUND_OFF = 1e-15
+
+
+@_jit
+def _shift(z):
+    """z <- P z, the Taylor shift by one step (Pascal matrix) of a Nordsieck history, in place.
+
+    Row by row over all columns, as ``predict_in_place``: the inner loop runs over contiguous
+    memory and vectorizes, several times faster than shifting column by column.
+    """
+    last = z.shape[0] - 1
+    size = z.shape[1]
+    for k in range(last):
+        for j in range(last - 1, k - 1, -1):
+            for i in range(size):
+                z[j, i] += z[j + 1, i]
+
+
+@_jit
+def site_positions(centers, c, axes, u, coordinates, site_start, sites):
+    """Site positions (2.14) of all bodies from the flat vectors holding R (at ``c``) and U (at ``u``)."""
+    for b in range(site_start.size - 1):
+        cb = c + 3 * b
+        ub = u + 9 * b
+        for s in range(site_start[b], site_start[b + 1]):
+            x0, x1, x2 = coordinates[s, 0], coordinates[s, 1], coordinates[s, 2]
+            for d in range(3):
+                sites[s, d] = centers[cb + d] + (x0 * axes[ub + d] + x1 * axes[ub + 3 + d] + x2 * axes[ub + 6 + d])
+
+
+@_jit
+def _body_forces(b, site_forces, coordinates, site_start, center_force, axis_force):
+    """F_R = sum_i f_i and F_k = sum_i x_ik f_i (3.8) of body ``b`` into the local arrays."""
+    for d in range(3):
+        center_force[d] = 0.0
+        for k in range(3):
+            axis_force[k, d] = 0.0
+    for s in range(site_start[b], site_start[b + 1]):
+        for d in range(3):
+            f = site_forces[s, d]
+            center_force[d] += f
+            for k in range(3):
+                axis_force[k, d] += coordinates[s, k] * f
+
+
+@_jit
+def generalized_forces(site_forces, coordinates, site_start, center_forces, axis_forces):
+    """F_R (n, 3) and F_k (n, 3, 3) of all bodies (3.8)."""
+    center = np.empty(3)
+    axis = np.empty((3, 3))
+    for b in range(site_start.size - 1):
+        _body_forces(b, site_forces, coordinates, site_start, center, axis)
+        for d in range(3):
+            center_forces[b, d] = center[d]
+            for k in range(3):
+                axis_forces[b, k, d] = axis[k, d]
+
+
+@_jit
+def _axes_acceleration(b, axes, velocity, axis_force, cv, cfi, cfk, inverse_lambdas, mu, out):
+    """u_i-ddot = (F_i - sum_k mu_ik u_k) / lambda_i, multipliers (3.13) into ``mu``; zero on non-dynamical rows."""
+    for i in range(3):
+        for k in range(3):
+            vv = 0.0
+            uf_ik = 0.0  # u_i . F_k
+            uf_ki = 0.0  # u_k . F_i
+            for d in range(3):
+                vv += velocity[i, d] * velocity[k, d]
+                uf_ik += axes[i, d] * axis_force[k, d]
+                uf_ki += axes[k, d] * axis_force[i, d]
+            mu[i, k] = cv[b, i, k] * vv + cfi[b, i, k] * uf_ki + cfk[b, i, k] * uf_ik
+    for i in range(3):
+        for d in range(3):
+            total = axis_force[i, d]
+            for k in range(3):
+                total -= mu[i, k] * axes[k, d]
+            out[i, d] = total * inverse_lambdas[b, i]
+
+
+@_jit
+def lagrangian_derivative(y, site_forces, coordinates, site_start, masses, cv, cfi, cfk, inverse_lambdas, out):
+    """f(y) of the Lagrangian form, y = (R, R-dot, U, U-dot): (R-dot, F_R / m, U-dot, U-ddot)."""
+    n = masses.size
+    center = np.empty(3)
+    force = np.empty((3, 3))
+    axes = np.empty((3, 3))
+    velocity = np.empty((3, 3))
+    acceleration = np.empty((3, 3))
+    mu = np.empty((3, 3))
+    for b in range(n):
+        _body_forces(b, site_forces, coordinates, site_start, center, force)
+        for d in range(3):
+            out[3 * b + d] = y[3 * n + 3 * b + d]
+            out[3 * n + 3 * b + d] = center[d] / masses[b]
+        for k in range(3):
+            for d in range(3):
+                axes[k, d] = y[6 * n + 9 * b + 3 * k + d]
+                velocity[k, d] = y[15 * n + 9 * b + 3 * k + d]
+        _axes_acceleration(b, axes, velocity, force, cv, cfi, cfk, inverse_lambdas, mu, acceleration)
+        for k in range(3):
+            for d in range(3):
+                out[6 * n + 9 * b + 3 * k + d] = velocity[k, d]
+                out[15 * n + 9 * b + 3 * k + d] = acceleration[k, d]
+
+
+@_jit
+def gear_predict_sites(z, coordinates, site_start, sites):
+    """Gear's prediction z <- P z of the history of q = (R, U), and the sites at the predicted q.
+
+    ``z`` has shape (order + 1, 12 n): R of body b at columns 3b.., its axes at 3n + 9b...
+    """
+    n = site_start.size - 1
+    _shift(z)
+    site_positions(z[0], 0, z[0], 3 * n, coordinates, site_start, sites)
+
+
+@_jit
+def gear_correct(z, corrector, h, site_forces, coordinates, site_start, masses, cv, cfi, cfk, inverse_lambdas, y):
+    """Gear's correction with the accelerations at the predicted state, and the state y it gives.
+
+    With the predicted (q, v = z_1 / h) and the accelerations a there, the residual is
+    h^2 a / 2 - z_2 and every row gets z_j += l_j * residual; y = (R, R-dot, U, U-dot) of the
+    corrected z_0 and z_1 / h (the Lagrangian layout).
+    """
+    n = masses.size
+    center = np.empty(3)
+    force = np.empty((3, 3))
+    axes = np.empty((3, 3))
+    velocity = np.empty((3, 3))
+    acceleration = np.empty((3, 3))
+    mu = np.empty((3, 3))
+    half = 0.5 * h * h
+    rows = z.shape[0]
+    residuals = np.empty(z.shape[1])
+    l0 = corrector[0]
+    l1 = corrector[1]
+    for b in range(n):
+        _body_forces(b, site_forces, coordinates, site_start, center, force)
+        for k in range(3):
+            for d in range(3):
+                column = 3 * n + 9 * b + 3 * k + d
+                axes[k, d] = z[0, column]
+                velocity[k, d] = z[1, column] / h
+        _axes_acceleration(b, axes, velocity, force, cv, cfi, cfk, inverse_lambdas, mu, acceleration)
+        for d in range(3):
+            column = 3 * b + d
+            residual = half * (center[d] / masses[b]) - z[2, column]
+            residuals[column] = residual
+            y[column] = z[0, column] + l0 * residual
+            y[3 * n + column] = (z[1, column] + l1 * residual) / h
+        for k in range(3):
+            for d in range(3):
+                column = 3 * n + 9 * b + 3 * k + d
+                residual = half * acceleration[k, d] - z[2, column]
+                residuals[column] = residual
+                y[6 * n + 9 * b + 3 * k + d] = z[0, column] + l0 * residual
+                y[15 * n + 9 * b + 3 * k + d] = (z[1, column] + l1 * residual) / h
+    # The history rows take the residuals row by row (contiguous, vectorized), as z_j += l_j * residual.
+    for j in range(rows):
+        coefficient = corrector[j]
+        for i in range(z.shape[1]):
+            z[j, i] += coefficient * residuals[i]
+
+
+@_jit
+def hamiltonian_derivative(y, site_forces, coordinates, site_start, masses, lambdas, n_axes, weights, out):
+    """f(y) of the Hamiltonian form, y = (R, P, U, p): (P / m, F_R, dH*/dp, -dH*/du), eq. (3.21).
+
+    ``weights`` are the pair weights 1 / (lambda_i + lambda_k) of distinct dynamical axes; the
+    normal terms of planar and linear bodies are those of ``equations._normal_terms``.
+    """
+    n = masses.size
+    center = np.empty(3)
+    force = np.empty((3, 3))
+    u = np.empty((3, 3))
+    p = np.empty((3, 3))
+    coupling = np.empty((3, 3))
+    grad_p = np.empty((3, 3))
+    grad_u = np.empty((3, 3))
+    normal = np.empty(3)
+    for b in range(n):
+        _body_forces(b, site_forces, coordinates, site_start, center, force)
+        for d in range(3):
+            out[3 * b + d] = y[3 * n + 3 * b + d] / masses[b]
+            out[3 * n + 3 * b + d] = center[d]
+        for k in range(3):
+            for d in range(3):
+                u[k, d] = y[6 * n + 9 * b + 3 * k + d]
+                p[k, d] = y[15 * n + 9 * b + 3 * k + d]
+                grad_p[k, d] = 0.0
+                grad_u[k, d] = 0.0
+        for i in range(3):
+            for k in range(3):
+                pu_ik = 0.0
+                pu_ki = 0.0
+                for d in range(3):
+                    pu_ik += p[i, d] * u[k, d]
+                    pu_ki += p[k, d] * u[i, d]
+                coupling[i, k] = (pu_ik - pu_ki) * weights[b, i, k]
+        m = n_axes[b]
+        if m == 2:
+            normal[0] = u[0, 1] * u[1, 2] - u[0, 2] * u[1, 1]
+            normal[1] = u[0, 2] * u[1, 0] - u[0, 0] * u[1, 2]
+            normal[2] = u[0, 0] * u[1, 1] - u[0, 1] * u[1, 0]
+            for i in range(2):
+                along = p[i, 0] * normal[0] + p[i, 1] * normal[1] + p[i, 2] * normal[2]
+                scaled = along / lambdas[b, i]
+                for d in range(3):
+                    grad_p[i, d] = scaled * normal[d]
+                # d(p.(u0 x u1))/du0 = u1 x p ; d(p.(u0 x u1))/du1 = p x u0
+                grad_u[0, 0] += scaled * (u[1, 1] * p[i, 2] - u[1, 2] * p[i, 1])
+                grad_u[0, 1] += scaled * (u[1, 2] * p[i, 0] - u[1, 0] * p[i, 2])
+                grad_u[0, 2] += scaled * (u[1, 0] * p[i, 1] - u[1, 1] * p[i, 0])
+                grad_u[1, 0] += scaled * (p[i, 1] * u[0, 2] - p[i, 2] * u[0, 1])
+                grad_u[1, 1] += scaled * (p[i, 2] * u[0, 0] - p[i, 0] * u[0, 2])
+                grad_u[1, 2] += scaled * (p[i, 0] * u[0, 1] - p[i, 1] * u[0, 0])
+        elif m == 1:
+            inverse = 1.0 / lambdas[b, 0]
+            uu = u[0, 0] * u[0, 0] + u[0, 1] * u[0, 1] + u[0, 2] * u[0, 2]
+            pp = p[0, 0] * p[0, 0] + p[0, 1] * p[0, 1] + p[0, 2] * p[0, 2]
+            pu = p[0, 0] * u[0, 0] + p[0, 1] * u[0, 1] + p[0, 2] * u[0, 2]
+            for d in range(3):
+                grad_p[0, d] = (uu * p[0, d] - pu * u[0, d]) * inverse
+                grad_u[0, d] = (pp * u[0, d] - pu * p[0, d]) * inverse
+        for i in range(3):
+            for d in range(3):
+                velocity = grad_p[i, d]
+                rate = force[i, d] - grad_u[i, d]
+                for k in range(3):
+                    velocity += coupling[i, k] * u[k, d]
+                    rate += coupling[i, k] * p[k, d]
+                if i >= m:
+                    velocity = 0.0
+                    rate = 0.0
+                out[6 * n + 9 * b + 3 * i + d] = velocity
+                out[15 * n + 9 * b + 3 * i + d] = rate
+
+
+@_jit
+def adams_predict_sites(z, predicted, coordinates, site_start, sites):
+    """predicted = P z (the Adams prediction of the whole state history) and the sites at it (Hamiltonian layout)."""
+    n = site_start.size - 1
+    rows, size = z.shape
+    for j in range(rows):
+        for i in range(size):
+            predicted[j, i] = z[j, i]
+    _shift(predicted)
+    site_positions(predicted[0], 0, predicted[0], 6 * n, coordinates, site_start, sites)
+
+
+@_jit
+def adams_correct(predicted, corrector, h, derivative, corrected, coordinates, site_start, sites):
+    """corrected = predicted + l (h f - predicted_1), and the sites at its state row (Hamiltonian layout)."""
+    n = site_start.size - 1
+    rows, size = predicted.shape
+    residuals = np.empty(size)
+    for i in range(size):
+        residuals[i] = h * derivative[i] - predicted[1, i]
+    for j in range(rows):
+        coefficient = corrector[j]
+        for i in range(size):
+            corrected[j, i] = predicted[j, i] + coefficient * residuals[i]
+    site_positions(corrected[0], 0, corrected[0], 6 * n, coordinates, site_start, sites)
+
+
+@_jit
+def _correct_body_axes(a, m, gram, delta, new):
+    """(4.1)-(4.2) on the first ``m`` rows of ``a`` in place; ``gram`` holds u_i.u_j on entry and on return."""
+    for i in range(m):
+        for j in range(m):
+            target = 1.0 if i == j else 0.0
+            delta[i, j] = (target - gram[i, j]) / (gram[i, i] + gram[j, j])
+    for i in range(3):
+        for d in range(3):
+            total = a[i, d]
+            for k in range(m):
+                total += delta[i, k] * a[k, d]
+            new[i, d] = total
+    for i in range(3):
+        for d in range(3):
+            a[i, d] = new[i, d]
+    for i in range(m):
+        for j in range(m):
+            gram[i, j] = a[i, 0] * a[j, 0] + a[i, 1] * a[j, 1] + a[i, 2] * a[j, 2]
+
+
+@_jit
+def _deviation(gram, m):
+    worst = 0.0
+    for i in range(m):
+        for j in range(m):
+            value = abs(gram[i, j] - (1.0 if i == j else 0.0))
+            if value > worst:
+                worst = value
+    return worst
+
+
+@_jit
+def _cross_into(a, b, out):
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@_jit
+def finish_step(raw, old, radii, n_axes, correct, lagrangian, out, figures):
+    """The checks, the section-4 correction and the completion of a step's raw result, in one pass.
+
+    ``raw`` and ``old`` are states (R, rate, U, axis rate) of the same layout, the scheme's raw
+    result and the stored state before the step; ``out`` receives the corrected, completed state.
+    ``correct``: apply (4.1)-(4.2) repeatedly to round-off (at most 4 times per body), and in the
+    Lagrangian form (4.3)-(4.4); otherwise the completion only. ``lagrangian``: the axis rate is
+    u-dot (corrected and completed); otherwise it is the momenta p, left as they are.
+
+    ``figures`` receives: [0] the sum of ``raw`` (non-finite if any entry is), [1] the largest
+    |R - R_old| component, [2] the largest radius * ||change of the dynamical rows||, [3] the
+    deviation max |u_i.u_j - delta_ij| of the raw axes, [4] that of the stored axes, [5] the
+    sum of ``out``.
+    """
+    n = radii.size
+    total = 0.0
+    total_out = 0.0
+    moved = 0.0
+    turned = 0.0
+    before = 0.0
+    after = 0.0
+    a = np.empty((3, 3))
+    v = np.empty((3, 3))
+    gram = np.empty((3, 3))
+    delta = np.empty((3, 3))
+    scratch = np.empty((3, 3))
+    eps = np.empty((3, 3))
+    work = np.empty(3)
+    omega = np.empty(3)
+    for b in range(n):
+        for d in range(3):
+            i = 3 * b + d
+            total += raw[i] + raw[3 * n + i]
+            step = abs(raw[i] - old[i])
+            if step > moved:
+                moved = step
+            out[i] = raw[i]
+            out[3 * n + i] = raw[3 * n + i]
+            total_out += out[i] + out[3 * n + i]
+        m = n_axes[b]
+        change = 0.0
+        for k in range(3):
+            for d in range(3):
+                i = 6 * n + 9 * b + 3 * k + d
+                a[k, d] = raw[i]
+                v[k, d] = raw[9 * n + i]
+                total += a[k, d] + v[k, d]
+                if k < m:
+                    change += (a[k, d] - old[i]) ** 2
+        rotated = radii[b] * math.sqrt(change)
+        if rotated > turned:
+            turned = rotated
+        for i in range(m):
+            for j in range(m):
+                gram[i, j] = a[i, 0] * a[j, 0] + a[i, 1] * a[j, 1] + a[i, 2] * a[j, 2]
+        deviation = _deviation(gram, m)
+        if deviation > before:
+            before = deviation
+        if correct and m > 0:
+            for _ in range(4):
+                _correct_body_axes(a, m, gram, delta, scratch)
+                deviation = _deviation(gram, m)
+                if deviation <= _ROUND_OFF:
+                    break
+            if lagrangian:
+                # (4.3)-(4.4): eps_ij = -(u_i.u_j-dot + u_j.u_i-dot) / 2 over dynamical pairs.
+                for i in range(m):
+                    for j in range(m):
+                        eps[i, j] = -0.5 * (
+                            a[i, 0] * v[j, 0]
+                            + a[i, 1] * v[j, 1]
+                            + a[i, 2] * v[j, 2]
+                            + a[j, 0] * v[i, 0]
+                            + a[j, 1] * v[i, 1]
+                            + a[j, 2] * v[i, 2]
+                        )
+                for i in range(m):
+                    for d in range(3):
+                        extra = 0.0
+                        for k in range(m):
+                            extra += eps[i, k] * a[k, d]
+                        work[d] = extra
+                    for d in range(3):
+                        v[i, d] += work[d]
+        if deviation > after:
+            after = deviation
+        # Completion of the non-dynamical rows (correction.complete_axes).
+        if m == 2:
+            _cross_into(a[0], a[1], a[2])
+            if lagrangian:
+                _cross_into(v[0], a[1], work)
+                x0, x1, x2 = work[0], work[1], work[2]
+                _cross_into(a[0], v[1], work)
+                v[2, 0] = x0 + work[0]
+                v[2, 1] = x1 + work[1]
+                v[2, 2] = x2 + work[2]
+        elif m == 1:
+            along = a[1, 0] * a[0, 0] + a[1, 1] * a[0, 1] + a[1, 2] * a[0, 2]
+            for d in range(3):
+                work[d] = a[1, d] - along * a[0, d]
+            size = math.sqrt(work[0] ** 2 + work[1] ** 2 + work[2] ** 2)
+            if not size > 0.5:
+                # The coordinate axis least aligned with u_1 (the first of equals, as np.argmin).
+                best = 0
+                for d in range(1, 3):
+                    if abs(a[0, d]) < abs(a[0, best]):
+                        best = d
+                along = a[0, best]
+                for d in range(3):
+                    work[d] = (1.0 if d == best else 0.0) - along * a[0, d]
+                size = math.sqrt(work[0] ** 2 + work[1] ** 2 + work[2] ** 2)
+            for d in range(3):
+                a[1, d] = work[d] / size
+            _cross_into(a[0], a[1], a[2])
+            if lagrangian:
+                _cross_into(a[0], v[0], omega)
+                _cross_into(omega, a[1], v[1])
+                _cross_into(omega, a[2], v[2])
+        elif m == 0:
+            for k in range(3):
+                for d in range(3):
+                    a[k, d] = 1.0 if k == d else 0.0
+                    if lagrangian:
+                        v[k, d] = 0.0
+        for k in range(3):
+            for d in range(3):
+                i = 6 * n + 9 * b + 3 * k + d
+                out[i] = a[k, d]
+                out[9 * n + i] = v[k, d]
+                total_out += a[k, d] + v[k, d]
+    figures[0] = total
+    figures[1] = moved
+    figures[2] = turned
+    figures[3] = before
+    figures[4] = after
+    figures[5] = total_out
+
+
+@_jit
+def splitting_state(y, row, masses, n_axes, centers, momenta, axes, angular, center_forces, axis_forces):
+    """The splitting scheme's state from the corrected y = (R, R-dot, U, U-dot) and its history row.
+
+    P = m R-dot; the forces and L_k from the row (F_R, L, F_k, 0); a linear body's frame is rebuilt
+    from u_1 alone (as ``complete_axes`` does from a frame without u_2) and its row holds L in the
+    space frame, whose body components are taken in that frame.
+    """
+    n = masses.size
+    space = np.empty(3)
+    for b in range(n):
+        for d in range(3):
+            centers[b, d] = y[3 * b + d]
+            momenta[b, d] = y[3 * n + 3 * b + d] * masses[b]
+            center_forces[b, d] = row[3 * b + d]
+            angular[b, d] = row[3 * n + 3 * b + d]
+            for k in range(3):
+                axes[b, k, d] = y[6 * n + 9 * b + 3 * k + d]
+                axis_forces[b, k, d] = row[6 * n + 9 * b + 3 * k + d]
+        if n_axes[b] == 1:
+            best = 0
+            for d in range(1, 3):
+                if abs(axes[b, 0, d]) < abs(axes[b, 0, best]):
+                    best = d
+            along = axes[b, 0, best]
+            for d in range(3):
+                axes[b, 1, d] = (1.0 if d == best else 0.0) - along * axes[b, 0, d]
+            size = math.sqrt(axes[b, 1, 0] ** 2 + axes[b, 1, 1] ** 2 + axes[b, 1, 2] ** 2)
+            for d in range(3):
+                axes[b, 1, d] /= size
+            _cross_into(axes[b, 0], axes[b, 1], axes[b, 2])
+            for d in range(3):
+                space[d] = angular[b, d]
+            for j in range(3):
+                angular[b, j] = axes[b, j, 0] * space[0] + axes[b, j, 1] * space[1] + axes[b, j, 2] * space[2]
+            angular[b, 0] = 0.0
+
+
+@_jit
+def kick(momenta, angular, axes, center_forces, axis_forces, n_axes, duration):
+    """Flow of the potential for a time t at fixed (R, U): P += t F_R, L_j += t u_j.tau, tau = sum_k u_k x F_k."""
+    tau = np.empty(3)
+    for b in range(momenta.shape[0]):
+        for d in range(3):
+            momenta[b, d] += duration * center_forces[b, d]
+        for d in range(3):
+            tau[d] = 0.0
+        for k in range(3):
+            tau[0] += axes[b, k, 1] * axis_forces[b, k, 2] - axes[b, k, 2] * axis_forces[b, k, 1]
+            tau[1] += axes[b, k, 2] * axis_forces[b, k, 0] - axes[b, k, 0] * axis_forces[b, k, 2]
+            tau[2] += axes[b, k, 0] * axis_forces[b, k, 1] - axes[b, k, 1] * axis_forces[b, k, 0]
+        for j in range(3):
+            angular[b, j] += duration * (axes[b, j, 0] * tau[0] + axes[b, j, 1] * tau[1] + axes[b, j, 2] * tau[2])
+        if n_axes[b] == 1:
+            angular[b, 0] = 0.0
+        elif n_axes[b] == 0:
+            for j in range(3):
+                angular[b, j] = 0.0
+
+
+@_jit
+def _principal_rotation(axes, angular, inertia, b, axis, duration):
+    """Rotation about u_k by duration L_k / I_k (``splitting.principal_axis_rotation``) of body ``b``."""
+    i = (axis + 1) % 3
+    j = (axis + 2) % 3
+    angle = duration * angular[b, axis] / inertia[b, axis]
+    s = math.sin(angle)
+    v = 2.0 * math.sin(0.5 * angle) ** 2
+    for d in range(3):
+        u_i = axes[b, i, d]
+        u_j = axes[b, j, d]
+        axes[b, i, d] = u_i + (s * u_j - v * u_i)
+        axes[b, j, d] = u_j - (s * u_i + v * u_j)
+    l_i = angular[b, i]
+    l_j = angular[b, j]
+    angular[b, i] = l_i + (s * l_j - v * l_i)
+    angular[b, j] = l_j - (s * l_i + v * l_j)
+
+
+@_jit
+def rotor_translation_flow(centers, momenta, axes, angular, masses, inertia, lambdas, n_axes, sequence, duration):
+    """Free flow for ``duration``: R += t P / m, and the rotor flows (``splitting.rotor_flow``) of every body.
+
+    ``sequence`` (n_rotations, 2) holds the axis index and the fraction of the step of each rotation
+    of 3-D and planar bodies; linear bodies turn about L by t |L| / lambda_1 (Rodrigues).
+    """
+    increment = np.empty((3, 3))
+    rotated = np.empty((3, 3))
+    for b in range(masses.size):
+        for d in range(3):
+            centers[b, d] = centers[b, d] + duration * momenta[b, d] / masses[b]
+        m = n_axes[b]
+        if m >= 2:
+            for r in range(sequence.shape[0]):
+                _principal_rotation(axes, angular, inertia, b, int(sequence[r, 0]), sequence[r, 1] * duration)
+        elif m == 1:
+            size = math.hypot(angular[b, 1], angular[b, 2])
+            a = angular[b, 1] / size if size > 0 else 0.0
+            c = angular[b, 2] / size if size > 0 else 0.0
+            angle = duration * size / lambdas[b, 0]
+            s = math.sin(angle)
+            v = 2.0 * math.sin(0.5 * angle) ** 2
+            increment[0, 0] = -v
+            increment[0, 1] = s * c
+            increment[0, 2] = -s * a
+            increment[1, 0] = -s * c
+            increment[1, 1] = -v * c * c
+            increment[1, 2] = v * a * c
+            increment[2, 0] = s * a
+            increment[2, 1] = v * a * c
+            increment[2, 2] = -v * a * a
+            for k in range(3):
+                for d in range(3):
+                    total = 0.0
+                    for q in range(3):
+                        total += increment[k, q] * axes[b, q, d]
+                    rotated[k, d] = axes[b, k, d] + total
+            for k in range(3):
+                for d in range(3):
+                    axes[b, k, d] = rotated[k, d]
+
+
+@_jit
+def splitting_output(centers, momenta, axes, angular, center_forces, axis_forces, masses, inertia, n_axes, y, row):
+    """y = (R, P / m, U, u_k-dot = omega x u_k) with omega_j = L_j / I_j, and the history row (F_R, L, F_k, 0).
+
+    The row holds a linear body's L in the space frame, sum_j L_j u_j.
+    """
+    n = masses.size
+    omega = np.empty(3)
+    for b in range(n):
+        for d in range(3):
+            y[3 * b + d] = centers[b, d]
+            y[3 * n + 3 * b + d] = momenta[b, d] / masses[b]
+            row[3 * b + d] = center_forces[b, d]
+        for d in range(3):
+            omega[d] = 0.0
+        for j in range(3):
+            rate = angular[b, j] / inertia[b, j] if inertia[b, j] > 0 else 0.0
+            for d in range(3):
+                omega[d] += rate * axes[b, j, d]
+        for k in range(3):
+            base = 6 * n + 9 * b + 3 * k
+            y[base + 0] = axes[b, k, 0]
+            y[base + 1] = axes[b, k, 1]
+            y[base + 2] = axes[b, k, 2]
+            y[9 * n + base + 0] = omega[1] * axes[b, k, 2] - omega[2] * axes[b, k, 1]
+            y[9 * n + base + 1] = omega[2] * axes[b, k, 0] - omega[0] * axes[b, k, 2]
+            y[9 * n + base + 2] = omega[0] * axes[b, k, 1] - omega[1] * axes[b, k, 0]
+            for d in range(3):
+                row[base + d] = axis_forces[b, k, d]
+                row[9 * n + base + d] = 0.0
+        if n_axes[b] == 1:
+            for d in range(3):
+                row[3 * n + 3 * b + d] = (
+                    angular[b, 0] * axes[b, 0, d] + angular[b, 1] * axes[b, 1, d] + angular[b, 2] * axes[b, 2, d]
+                )
+        else:
+            for d in range(3):
+                row[3 * n + 3 * b + d] = angular[b, d]
