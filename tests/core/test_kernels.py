@@ -1,0 +1,170 @@
+"""The compiled kernels against the NumPy reference, and the fallback when numba is missing."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+import numpy as np
+import pytest
+
+from omm_axes import AxisDynamics, RigidBody
+from omm_axes.core import kernels
+from tests.bodies import BODY_SITES, rigid_site_state
+
+pytest.importorskip("numba")
+
+# Round-off agreement: both paths evaluate the same expressions, summed in another order, so each
+# step differs by a few ulps (~1e-16 relative, on positions ~1 nm and velocities ~10 nm/ps); over
+# 200 steps these add up to ~1e-13 even if they grew linearly with a factor of ten per step's
+# sensitivity. 1e-11 leaves two orders of magnitude for the growth of perturbations in these
+# short runs and is still seven orders of magnitude below any change of scheme or equation (a
+# step of 2.1 fs with another scheme of order 2-7 moves the state by 1e-4 to 1e-6).
+TOLERANCE = 1e-11
+STEPS = 200
+
+#: The compiled schemes and forms: (method, form).
+SCHEMES = [("paper", "lagrangian"), ("paper", "hamiltonian"), ("splitting", "lagrangian"), ("rk4", "lagrangian")]
+
+
+class Tethers:
+    """Sites pulled towards fixed anchors away from the rigid shape, plus a quartic term: forces and torques."""
+
+    def __init__(self, anchors: np.ndarray, stiffness: float = 2000.0, quartic: float = 500.0):
+        self.anchors, self.stiffness, self.quartic = anchors, stiffness, quartic
+
+    def compute_forces(self, positions: np.ndarray) -> np.ndarray:
+        d = positions - self.anchors
+        return -self.stiffness * d - self.quartic * (d * d).sum(axis=1, keepdims=True) * d
+
+    def compute(self, positions: np.ndarray) -> tuple[float, np.ndarray]:
+        d = positions - self.anchors
+        squares = (d * d).sum(axis=1)
+        return float(0.5 * self.stiffness * squares.sum() + 0.25 * self.quartic * (squares**2).sum()), (
+            self.compute_forces(positions)
+        )
+
+
+def _bodies(kinds: list[str]) -> list[RigidBody]:
+    bodies = []
+    for kind in kinds:
+        if kind == "point":
+            bodies.append(RigidBody.point_mass(14.0))
+        else:
+            masses, positions, _ = BODY_SITES[kind]
+            bodies.append(RigidBody.from_sites(masses, positions))
+    return bodies
+
+
+def _start(bodies: list[RigidBody], seed: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    positions, velocities = [], []
+    for body in bodies:
+        if body.n_sites == 1:
+            positions.append(rng.normal(size=(1, 3)))
+            velocities.append(rng.normal(size=(1, 3)))
+            continue
+        p, v, *_ = rigid_site_state(body, rng, speed=0.5)
+        positions.append(p)
+        velocities.append(v)
+    positions_all = np.concatenate(positions)
+    anchors = positions_all + 0.02 * rng.normal(size=positions_all.shape)
+    return positions_all, np.concatenate(velocities), anchors
+
+
+def _run(kinds: list[str], method: str, form: str, implementation: str) -> AxisDynamics:
+    bodies = _bodies(kinds)
+    positions, velocities, anchors = _start(bodies)
+    dynamics = AxisDynamics(bodies, Tethers(anchors), method=method, form=form, kernels=implementation)
+    assert dynamics.kernels == implementation
+    dynamics.set_site_state(positions, velocities)
+    dynamics.step(STEPS)
+    return dynamics
+
+
+#: Every body kind alone (several copies, so that the loops over bodies run), and all of them mixed.
+KINDS = {
+    "linear": ["linear2", "linear3", "linear2"],
+    "planar": ["planar"] * 3,
+    "3d": ["spatial", "symmetric_top", "spatial"],
+    "points": ["point"] * 3,
+    "mixture": ["planar", "point", "linear3", "spatial", "linear2", "symmetric_top", "point", "planar"],
+}
+
+
+@pytest.mark.parametrize("method, form", SCHEMES)
+@pytest.mark.parametrize("kinds", list(KINDS))
+def test_compiled_steps_agree_with_numpy_to_round_off(method, form, kinds):
+    reference = _run(KINDS[kinds], method, form, "numpy")
+    compiled = _run(KINDS[kinds], method, form, "numba")
+    # The same number of force evaluations: the compiled path is the same scheme, not another.
+    assert compiled.form.force_evaluations == reference.form.force_evaluations
+    for name in ("centers", "center_velocities", "axes", "axes_velocity"):
+        expected, found = getattr(reference.state, name), getattr(compiled.state, name)
+        assert np.abs(found - expected).max() < TOLERANCE, name
+    if form == "hamiltonian":
+        assert np.abs(compiled.state.axes_momenta - reference.state.axes_momenta).max() < TOLERANCE
+    np.testing.assert_allclose(compiled.site_velocities(), reference.site_velocities(), rtol=0, atol=TOLERANCE)
+    # The bodies moved (a test of a state at rest would pass for any kernel).
+    start, _, _ = _start(_bodies(KINDS[kinds]))
+    assert np.abs(compiled.site_positions() - start).max() > 1e-3
+    found, expected = compiled.diagnostics(), reference.diagnostics()
+    for key in ("max_constraint_deviation", "constraint_deviation_before_correction"):
+        assert abs(found[key] - expected[key]) <= max(1e-14, 1e-3 * expected[key]), key
+
+
+def test_compiled_steps_without_correction_agree():
+    kinds = KINDS["mixture"]
+    reference = AxisDynamics(_bodies(kinds), Tethers(_start(_bodies(kinds))[2]), correction=None, kernels="numpy")
+    compiled = AxisDynamics(_bodies(kinds), Tethers(_start(_bodies(kinds))[2]), correction=None, kernels="numba")
+    for dynamics in (reference, compiled):
+        dynamics.set_site_state(*_start(_bodies(kinds))[:2])
+        dynamics.step(50)
+    np.testing.assert_allclose(compiled.site_positions(), reference.site_positions(), rtol=0, atol=TOLERANCE)
+    # Without the correction the drift stays: both see the same deviation grow.
+    assert compiled.diagnostics()["constraint_deviation"] > 1e-14
+    assert compiled.diagnostics()["constraint_deviation"] == pytest.approx(
+        reference.diagnostics()["constraint_deviation"], rel=1e-3
+    )
+
+
+def test_compiled_step_reports_divergence_like_numpy():
+    """A blow-up raises the same IntegrationError and keeps the last good state."""
+    from omm_axes.core.dynamics import IntegrationError
+
+    kinds = KINDS["planar"]
+    bodies = _bodies(kinds)
+    positions, velocities, anchors = _start(bodies)
+    messages = []
+    for implementation in ("numpy", "numba"):
+        dynamics = AxisDynamics(bodies, Tethers(anchors, stiffness=1e9), timestep=0.01, kernels=implementation)
+        dynamics.set_site_state(positions, velocities)
+        before = dynamics.site_positions()
+        with pytest.raises(IntegrationError) as error:
+            dynamics.step(100)
+        messages.append(str(error.value).split(":")[1])
+        assert np.isfinite(dynamics.site_positions()).all()
+        assert dynamics.step_count < 100 and (dynamics.step_count > 0 or np.array_equal(dynamics.site_positions(), before))
+    assert messages[0] == messages[1]
+
+
+def test_numpy_is_used_when_numba_cannot_be_imported(monkeypatch):
+    """The import failure is simulated: 'auto' falls back to NumPy, 'numba' says what to install."""
+    monkeypatch.setitem(sys.modules, "numba", None)  # import numba now raises ImportError
+    monkeypatch.delitem(sys.modules, "omm_axes.core.kernels._compiled", raising=False)
+    monkeypatch.setattr(kernels, "_module", None)
+    with pytest.raises(ImportError):
+        importlib.import_module("omm_axes.core.kernels._compiled")
+    assert not kernels.numba_available()
+    assert kernels.resolve_kernels("auto") == "numpy"
+    with pytest.raises(ValueError, match="pip install numba"):
+        kernels.resolve_kernels("numba")
+    dynamics = _run(KINDS["mixture"][:3], "paper", "lagrangian", "numpy")
+    fallback = AxisDynamics(_bodies(KINDS["mixture"][:3]), None)
+    assert fallback.kernels == "numpy" and fallback.form.compiled is None
+    assert dynamics.step_count == STEPS
+
+
+def test_unknown_kernels_are_refused():
+    with pytest.raises(ValueError, match="choose one of: auto, numba, numpy"):
+        AxisDynamics(_bodies(["planar"]), None, kernels="cuda")
