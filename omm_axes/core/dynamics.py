@@ -369,12 +369,17 @@ class AxisDynamics:
 
     def site_positions(self) -> NDArray[np.float64]:
         """Site positions r_i = R + sum_k x_ik u_k (2.14), shape (n_sites, 3), nm."""
+        if self.form.compiled is not None:
+            return self.form.compiled.site_positions(self._y)
         centers, _, axes, _ = self.form.unpack(self._y)
         return self.bodies.site_positions(centers, axes)
 
     def site_velocities(self) -> NDArray[np.float64]:
         """Site velocities v_i = R-dot + sum_k x_ik u_k-dot, shape (n_sites, 3), nm/ps."""
-        return self.bodies.site_velocities(*self.form.velocities(self._y))
+        velocities = self.form.velocities(self._y)
+        if self.form.compiled is not None:
+            return self.form.compiled.site_velocities(*velocities)
+        return self.bodies.site_velocities(*velocities)
 
     # -- stepping ------------------------------------------------------------------------
 

@@ -59,10 +59,11 @@ from numpy.typing import NDArray
 from omm_axes.core.checkpoint import DynamicsCheckpoint, SchemeHistory
 from omm_axes.core.dynamics import AxisDynamics, IntegrationError
 from omm_axes.core.forms import FORMS
+from omm_axes.core.kernels import resolve_kernels
 from omm_axes.core.rigidbody import RigidBody
 from omm_axes.core.schemes import METHODS, PREDICTOR_CORRECTORS
 from omm_axes.core.settings import validate_settings
-from omm_axes.openmm.forces import OpenMMForces
+from omm_axes.openmm.forces import _HAS_DIRECT_COPY, OpenMMForces
 from omm_axes.openmm.system import SystemBodies, bodies_from_system
 from omm_axes.units import BOLTZMANN, to_md
 
@@ -168,6 +169,9 @@ class AxisIntegrator(openmm.CustomIntegrator):
         Tolerance of OpenMM's constraint solver when a foreign state is first made rigid.
     method_options : dict, optional
         Passed to the scheme (e.g. ``{"variant": "adams", "corrector_iterations": 2}``).
+    kernels : {"auto", "numba", "numpy"}
+        The per-step work compiled with numba or the NumPy reference (see
+        :class:`~omm_axes.core.dynamics.AxisDynamics`); ``"auto"`` takes numba when it can be imported.
 
     Examples
     --------
@@ -189,7 +193,9 @@ class AxisIntegrator(openmm.CustomIntegrator):
         start_intervals: int = 2,
         constraint_tolerance: float = 1e-10,
         method_options: dict[str, Any] | None = None,
+        kernels: str = "auto",
     ):
+        self._kernels = resolve_kernels(kernels)
         h = to_md(timestep, "time", "timestep")
         if h <= 0:
             raise ValueError(f"timestep must be positive, got {h} ps")
@@ -243,6 +249,7 @@ class AxisIntegrator(openmm.CustomIntegrator):
         self._system_bodies: SystemBodies | None = None
         self._serial: float | None = None
         self._written: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        self._check_buffers: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         self._exact_round_trip = False
         self._shapes_stored = False
 
@@ -312,6 +319,7 @@ class AxisIntegrator(openmm.CustomIntegrator):
             form=settings.form,
             correction=settings.correction,
             method_options=dict(settings.method_options),
+            kernels=self._kernels,
         )
         self._exact_round_trip = context.getPlatform().getName() in _EXACT_ROUND_TRIP
         self._shapes_stored = False
@@ -343,9 +351,24 @@ class AxisIntegrator(openmm.CustomIntegrator):
 
     # -- state exchange with the Context ---------------------------------------------------------
 
-    def _read(self, context: openmm.Context) -> tuple[NDArray[np.float64], NDArray[np.float64], openmm.State]:
+    def _read(
+        self, context: openmm.Context, out: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], openmm.State]:
+        """Positions (nm) and velocities (nm/ps) of the Context in one ``getState``, into ``out`` if given.
+
+        The arrays are filled by the wrapper's own ``memcpy`` (as :mod:`omm_axes.openmm.forces`
+        reads forces), without the Quantity wrapping of ``asNumpy=True``.
+        """
         state = context.getState(getPositions=True, getVelocities=True)
-        return state.getPositions(asNumpy=True)._value, state.getVelocities(asNumpy=True)._value, state
+        n = context.getSystem().getNumParticles() if out is None else len(out[0])
+        positions, velocities = (np.empty((n, 3)), np.empty((n, 3))) if out is None else out
+        if _HAS_DIRECT_COPY:
+            state._getVectorAsNumpy(openmm.State.Positions, positions)
+            state._getVectorAsNumpy(openmm.State.Velocities, velocities)
+        else:
+            positions[...] = state.getPositions(asNumpy=True)._value
+            velocities[...] = state.getVelocities(asNumpy=True)._value
+        return positions, velocities, state
 
     def _check_not_stepped_natively(self) -> None:
         if self.getGlobalVariableByName(_NATIVE) != 0:
@@ -357,11 +380,17 @@ class AxisIntegrator(openmm.CustomIntegrator):
     def _synchronize(self, context: openmm.Context) -> float:
         """Take up whatever changed in the Context since the last write; returns the Context's time (ps)."""
         self._check_not_stepped_natively()
-        positions, velocities, state = self._read(context)
+        # One read per call, into buffers kept for it: setPositions, setVelocities (and so
+        # setVelocitiesToTemperature, minimizeEnergy, applyConstraints) leave no other trace in the
+        # Context, neither in its step count and time nor in the integrator's variables.
+        if self._check_buffers is None or len(self._check_buffers[0]) != context.getSystem().getNumParticles():
+            n = context.getSystem().getNumParticles()
+            self._check_buffers = (np.empty((n, 3)), np.empty((n, 3)))
+        positions, velocities, state = self._read(context, self._check_buffers)
         serial = self.getGlobalVariableByName(_SERIAL)
         restoring = serial != self._serial and serial > 0
         if self._dynamics is None:
-            self._build(context, positions, shapes_from_checkpoint=restoring)
+            self._build(context, positions.copy(), shapes_from_checkpoint=restoring)
         if restoring:
             self._restore(context)
         elif (
@@ -466,11 +495,14 @@ class AxisIntegrator(openmm.CustomIntegrator):
 
     def _write(self, context: openmm.Context, time: float, step_count: int) -> None:
         dynamics, found = self._engine()
-        order = found.order
-        positions = np.empty((order.size, 3))
-        velocities = np.empty((order.size, 3))
-        positions[order] = dynamics.site_positions()
-        velocities[order] = dynamics.site_velocities()
+        if found.identity_order:
+            positions, velocities = dynamics.site_positions(), dynamics.site_velocities()
+        else:
+            order = found.order
+            positions = np.empty((order.size, 3))
+            velocities = np.empty((order.size, 3))
+            positions[order] = dynamics.site_positions()
+            velocities[order] = dynamics.site_velocities()
         context.setPositions(positions)
         context.setVelocities(velocities)
         context.setTime(time)

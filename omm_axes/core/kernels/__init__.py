@@ -149,6 +149,21 @@ class CompiledForm:
             forces = np.ascontiguousarray(forces, dtype=np.float64)
         return forces
 
+    def site_positions(self, y: NDArray) -> NDArray[np.float64]:
+        """Site positions (2.14) of the state y (either form), a new (n_sites, 3) array (nm)."""
+        y = np.ascontiguousarray(y, dtype=float)
+        out = np.empty_like(self.sites)
+        self._k.site_positions(y, 0, y, 6 * self.n_bodies, self.coordinates, self.site_start, out)
+        return out
+
+    def site_velocities(self, center_velocities: NDArray, axes_velocity: NDArray) -> NDArray[np.float64]:
+        """Site velocities R-dot + sum_k x_ik u_k-dot from (n, 3) and (n, 3, 3) arrays, a new (n_sites, 3) array."""
+        rates = np.ascontiguousarray(center_velocities, dtype=float).reshape(-1)
+        axes_rates = np.ascontiguousarray(axes_velocity, dtype=float).reshape(-1)
+        out = np.empty_like(self.sites)
+        self._k.site_positions(rates, 0, axes_rates, 0, self.coordinates, self.site_start, out)
+        return out
+
     def _evaluate_sites(self, y: NDArray) -> NDArray[np.float64]:
         n = self.n_bodies
         self._k.site_positions(y, 0, y, 6 * n, self.coordinates, self.site_start, self.sites)
