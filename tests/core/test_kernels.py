@@ -144,7 +144,8 @@ def test_compiled_step_reports_divergence_like_numpy():
             dynamics.step(100)
         messages.append(str(error.value).split(":")[1])
         assert np.isfinite(dynamics.site_positions()).all()
-        assert dynamics.step_count < 100 and (dynamics.step_count > 0 or np.array_equal(dynamics.site_positions(), before))
+        assert dynamics.step_count < 100
+        assert dynamics.step_count > 0 or np.array_equal(dynamics.site_positions(), before)
     assert messages[0] == messages[1]
 
 
