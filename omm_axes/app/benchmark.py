@@ -3,18 +3,24 @@
 Contenders, all on the same propane System, platform and machine:
 
 ``force``
-    A bare OpenMM force evaluation (set site positions, get forces and energy): the floor.
+    A bare OpenMM force evaluation (set site positions, get forces, no energy, as the
+    integrators ask for it): the floor of any Python-driven integrator.
 ``verlet``
     OpenMM's ``VerletIntegrator`` with the molecules' constraints (SETTLE).
-``paper``, ``rk5``, ``rk4``
-    :class:`~omm_axes.openmm.integrator.AxisIntegrator` with each scheme.
+``paper``, ``splitting``, ``rk5``, ``rk4``
+    :class:`~omm_axes.openmm.integrator.AxisIntegrator` with each scheme and its compiled kernels
+    (numba); with the suffix ``_numpy`` (``paper_numpy``, ...) the NumPy reference implementation.
+    A further suffix ``@K`` steps in calls of ``step(K)``, as ``Simulation.step`` does between
+    reports every K steps (``paper@1``, ``paper_numpy@10``): the per-call overhead; without it one
+    call makes all the timed steps.
 ``numpy``
     The NumPy Lennard-Jones backend alone (one force evaluation).
 
 Each measurement runs in its own process, so that its peak resident memory is its own and no
 state carries over; the contenders are interleaved repetition by repetition, so that drifts in
 machine speed hit them alike. A measurement warms up, calibrates the number of steps to last
-about ``seconds`` and times them.
+about ``seconds`` and times them. :func:`measure_compile_time` times the compilation of the
+kernels (first use in a fresh cache) and their loading from the cache, each in a new process.
 """
 
 from __future__ import annotations
@@ -23,10 +29,12 @@ import argparse
 import itertools
 import json
 import math
+import os
 import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -34,14 +42,39 @@ from typing import Any
 __all__ = [
     "CONTENDERS",
     "DEFAULT_MOLECULES",
+    "INTEGRATORS",
     "markdown",
     "measure",
+    "measure_compile_time",
+    "parse_contender",
     "run_benchmark",
     "write_results",
 ]
 
-CONTENDERS = ("force", "verlet", "paper", "rk5", "rk4", "numpy")
+#: The base contenders; the integrators also come as NAME_numpy and with @K (see the module docstring).
+CONTENDERS = ("force", "verlet", "paper", "splitting", "rk5", "rk4", "numpy")
+#: The contenders that are AxisIntegrator schemes.
+INTEGRATORS = ("paper", "splitting", "rk5", "rk4")
 DEFAULT_MOLECULES = (16, 250, 2000, 8192)
+
+
+def parse_contender(contender: str) -> tuple[str, str, int | None]:
+    """(scheme or base name, kernels ``"numba"``/``"numpy"``, steps per ``step()`` call or None) of a contender.
+
+    Raises ValueError for a name that is not a contender.
+    """
+    name, at, interval = contender.partition("@")
+    kernels = "numba"
+    if name.endswith("_numpy") and name[: -len("_numpy")] in INTEGRATORS:
+        name, kernels = name[: -len("_numpy")], "numpy"
+    calls: int | None = None
+    if at:
+        if not interval.isdigit() or int(interval) < 1 or name not in INTEGRATORS:
+            raise ValueError(f"unknown contenders [{contender!r}]; @K needs an integrator and a whole K >= 1")
+        calls = int(interval)
+    if name not in CONTENDERS:
+        raise ValueError(f"unknown contenders [{contender!r}]; choose from: {', '.join(CONTENDERS)}")
+    return name, kernels, calls
 
 
 def _cells_for(molecules: int) -> int:
@@ -61,6 +94,7 @@ def _stepper(contender: str, molecules: int, platform: str, cutoff: float, switc
     from omm_axes.openmm.integrator import AxisIntegrator
 
     box = build_propane(_cells_for(molecules), 300.0, seed=0)
+    contender, kernels, per_call = parse_contender(contender)
     if contender == "numpy":
         forces = box.lennard_jones(cutoff, switch)
         positions = box.positions.copy()
@@ -79,7 +113,7 @@ def _stepper(contender: str, molecules: int, platform: str, cutoff: float, switc
         integrator = openmm.VerletIntegrator(h)
         integrator.setConstraintTolerance(1e-10)
     else:
-        integrator = AxisIntegrator(h, method=contender)
+        integrator = AxisIntegrator(h, method=contender, kernels=kernels)
     simulation = make_simulation(
         system, topology, integrator, platform, positions=positions, velocities=box.velocities
     )
@@ -91,16 +125,21 @@ def _stepper(contender: str, molecules: int, platform: str, cutoff: float, switc
             for _ in range(n):
                 sites[0, 0] += 1e-9
                 context.setPositions(sites)
-                state = context.getState(getForces=True, getEnergy=True)
-                state.getForces(asNumpy=True)
-                state.getPotentialEnergy()
+                context.getState(getForces=True).getForces(asNumpy=True)
             calls[0] += n
 
         calls = [0]
         return run_force, lambda: calls[0], box.n_molecules
 
     def run_integrator(n: int) -> None:
-        simulation.integrator.step(n)  # the closure keeps the Simulation, and so the Context, alive
+        # The closure keeps the Simulation, and so the Context, alive.
+        if per_call is None:
+            simulation.integrator.step(n)
+        else:
+            for _ in range(n // per_call):
+                simulation.integrator.step(per_call)
+            if n % per_call:
+                simulation.integrator.step(n % per_call)
         steps[0] += n
 
     def evaluations() -> int:  # Verlet: one per step; ours: as counted by the dynamics
@@ -142,11 +181,14 @@ def measure(
 ) -> dict[str, Any]:
     """Time one contender in this process; returns steps/s, force evaluations/s and peak RSS."""
     advance, evaluations, n_molecules = _stepper(contender, molecules, platform, cutoff, switch)
-    advance(1)
+    _, _, per_call = parse_contender(contender)
+    quantum = per_call or 1
+    advance(quantum)
     start = time.perf_counter()
-    advance(1)
-    once = max(time.perf_counter() - start, 1e-6)
+    advance(quantum)
+    once = max((time.perf_counter() - start) / quantum, 1e-6)
     steps = max(2, int(seconds / once))
+    steps = quantum * max(1, round(steps / quantum))  # whole calls of step(K)
     evaluations_before = evaluations()
     start = time.perf_counter()
     advance(steps)
@@ -191,11 +233,14 @@ def run_benchmark(
     repetitions: int = 3,
     seconds: float = 2.0,
     progress=None,
+    compile_time: bool = True,
 ) -> dict[str, Any]:
-    """All measurements, interleaved, with the median and spread of each contender and size."""
-    unknown = [c for c in contenders if c not in CONTENDERS]
-    if unknown:
-        raise ValueError(f"unknown contenders {unknown}; choose from: {', '.join(CONTENDERS)}")
+    """All measurements, interleaved, with the median and spread of each contender and size.
+
+    With ``compile_time`` and a compiled contender, also :func:`measure_compile_time` (``"compile"``).
+    """
+    for contender in contenders:
+        parse_contender(contender)
     if repetitions < 1 or seconds <= 0:
         raise ValueError("repetitions must be at least 1 and seconds positive")
     samples: dict[tuple[str, int], list[dict[str, Any]]] = {}
@@ -228,18 +273,60 @@ def run_benchmark(
                 "peak_rss_mb": statistics.median(s["peak_rss_mb"] for s in found),
             }
         )
-    return {
+    result: dict[str, Any] = {
         "runs": runs,
         "ratios": _ratios(runs),
         "slopes": _slopes(runs),
         "settings": {"platform": platform, "seconds": seconds, "repetitions": repetitions},
     }
+    compiled = [c for c in contenders if parse_contender(c)[0] in INTEGRATORS and parse_contender(c)[1] == "numba"]
+    if compile_time and compiled:
+        result["compile"] = measure_compile_time()
+    return result
+
+
+def measure_compile_time() -> dict[str, Any]:
+    """Seconds to compile the kernels in a fresh cache, and to load them from it, each in a new process.
+
+    Each child imports the kernels and takes the steps that call all of them (the paper scheme in
+    both forms past its start, the splitting scheme) on a few molecules; the first child finds an
+    empty cache (``NUMBA_CACHE_DIR`` set to a new folder), the second the cache the first wrote.
+    """
+    with tempfile.TemporaryDirectory() as cache:
+        timings = [_compile_in_child(cache) for _ in range(2)]
+    return {"compile_s": timings[0], "cached_s": timings[1]}
+
+
+def _compile_in_child(cache: str) -> float:
+    command = [sys.executable, "-m", "omm_axes.app.benchmark", "--compile"]
+    environment = dict(os.environ, NUMBA_CACHE_DIR=cache)
+    done = subprocess.run(command, capture_output=True, text=True, check=False, env=environment)
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        raise RuntimeError(f"timing the compilation of the kernels failed: {last}")
+    return float(done.stdout.strip().splitlines()[-1])
+
+
+def _first_use_of_kernels() -> float:
+    """Seconds from importing the kernels to having run each compiled step once (this process)."""
+    start = time.perf_counter()
+    from omm_axes.core.dynamics import AxisDynamics
+    from omm_axes.models.propane import build_propane
+
+    box = build_propane(1, 300.0, seed=0)
+    forces = box.lennard_jones(0.45, 0.35)
+    for method, form in (("paper", "lagrangian"), ("paper", "hamiltonian"), ("splitting", "lagrangian")):
+        dynamics = AxisDynamics(box.rigid_bodies(), forces, method=method, form=form, kernels="numba")
+        dynamics.set_site_state(box.positions, box.velocities)
+        dynamics.step(10)  # past the paper scheme's start: every kernel has run
+        dynamics.site_velocities()
+    return time.perf_counter() - start
 
 
 def _slopes(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Log-log slope of time per step against molecules between consecutive sizes, per contender."""
     slopes = []
-    for contender in CONTENDERS:
+    for contender in dict.fromkeys(r["contender"] for r in runs):
         rows = sorted((r for r in runs if r["contender"] == contender), key=lambda r: r["molecules"])
         for small, large in itertools.pairwise(rows):
             slope = math.log(large["time_per_step_ms"] / small["time_per_step_ms"]) / math.log(
@@ -257,17 +344,27 @@ def _slopes(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def _ratios(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """The targets' ratios per size: paper vs Verlet, paper vs bare force evaluation, memory."""
+    """The targets' ratios per size and integrator contender: vs Verlet, vs a bare force evaluation,
+    memory vs Verlet, and the compiled kernels' speed-up over NumPy (``X`` over ``X_numpy``)."""
     by = {(r["contender"], r["molecules"]): r for r in runs}
     ratios = []
     for n in sorted({r["molecules"] for r in runs}):
         row: dict[str, Any] = {"molecules": n}
-        paper, verlet, force = by.get(("paper", n)), by.get(("verlet", n)), by.get(("force", n))
-        if paper and verlet:
-            row["paper_over_verlet_steps_per_s"] = paper["steps_per_s"] / verlet["steps_per_s"]
-            row["paper_over_verlet_peak_rss"] = paper["peak_rss_mb"] / verlet["peak_rss_mb"]
-        if paper and force:
-            row["paper_time_over_force_time"] = force["steps_per_s"] / paper["steps_per_s"]
+        verlet, force = by.get(("verlet", n)), by.get(("force", n))
+        for contender in dict.fromkeys(r["contender"] for r in runs):
+            run = by.get((contender, n))
+            if run is None or parse_contender(contender)[0] not in INTEGRATORS:
+                continue
+            if verlet:
+                row[f"{contender}_over_verlet_steps_per_s"] = run["steps_per_s"] / verlet["steps_per_s"]
+                row[f"{contender}_over_verlet_peak_rss"] = run["peak_rss_mb"] / verlet["peak_rss_mb"]
+            if force:
+                row[f"{contender}_time_over_force_time"] = force["steps_per_s"] / run["steps_per_s"]
+            name, kernels, per_call = parse_contender(contender)
+            suffix = "" if per_call is None else f"@{per_call}"
+            reference = by.get((f"{name}_numpy{suffix}", n))
+            if kernels == "numba" and reference:
+                row[f"{contender}_over_numpy_steps_per_s"] = run["steps_per_s"] / reference["steps_per_s"]
         ratios.append(row)
     return ratios
 
@@ -275,11 +372,7 @@ def _ratios(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
 def markdown(result: dict[str, Any]) -> str:
     """The benchmark as Markdown tables: steps/s per contender and size, the target ratios, the slopes."""
     sizes = sorted({run["molecules"] for run in result["runs"]})
-    contenders = [
-        c
-        for c in ("force", "verlet", "paper", "rk5", "rk4", "numpy")
-        if any(r["contender"] == c for r in result["runs"])
-    ]
+    contenders = list(dict.fromkeys(r["contender"] for r in result["runs"]))
     by = {(r["contender"], r["molecules"]): r for r in result["runs"]}
     lines = [
         f"steps/s (median; {result['settings']['platform']} platform; `force` = one bare force evaluation)",
@@ -292,15 +385,25 @@ def markdown(result: dict[str, Any]) -> str:
         lines.append(f"| {contender} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        "| N | paper / verlet steps/s | paper time / force time | paper peak RSS / verlet |",
-        "|---|---|---|---|",
+        "| N | contender | steps/s / verlet | time / force time | peak RSS / verlet | steps/s / its NumPy path |",
+        "|---|---|---|---|---|---|",
     ]
+    keys = ("over_verlet_steps_per_s", "time_over_force_time", "over_verlet_peak_rss", "over_numpy_steps_per_s")
     for row in result["ratios"]:
-        values = [
-            row.get(key)
-            for key in ("paper_over_verlet_steps_per_s", "paper_time_over_force_time", "paper_over_verlet_peak_rss")
+        for contender in contenders:
+            values = [row.get(f"{contender}_{key}") for key in keys]
+            if all(v is None for v in values):
+                continue
+            cells = " | ".join("" if v is None else f"{v:.3f}" for v in values)
+            lines.append(f"| {row['molecules']} | {contender} | {cells} |")
+    if result.get("compile"):
+        compile_ = result["compile"]
+        lines += [
+            "",
+            f"Compilation of the kernels (first use, empty cache): {compile_['compile_s']:.1f} s; "
+            f"loading them from the cache: {compile_['cached_s']:.2f} s (each in a new process, "
+            "import and the first steps of every compiled scheme included).",
         ]
-        lines.append(f"| {row['molecules']} | " + " | ".join("" if v is None else f"{v:.3f}" for v in values) + " |")
     if result.get("slopes"):
         lines += ["", "| contender | from N | to N | log-log slope of time per step |", "|---|---|---|---|"]
         lines += [
@@ -327,7 +430,7 @@ def plot(result: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     figure, axes = plt.subplots(figsize=(6.4, 4.4))
-    for contender in CONTENDERS:
+    for contender in dict.fromkeys(r["contender"] for r in result["runs"]):
         rows = sorted((r for r in result["runs"] if r["contender"] == contender), key=lambda r: r["molecules"])
         if not rows:
             continue
@@ -356,10 +459,17 @@ def plot(result: dict[str, Any], path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m omm_axes.app.benchmark --child CONTENDER MOLECULES PLATFORM SECONDS`` (one measurement)."""
+    """``python -m omm_axes.app.benchmark --child CONTENDER MOLECULES PLATFORM SECONDS`` (one measurement),
+    or ``--compile`` (the seconds of :func:`_first_use_of_kernels`)."""
     parser = argparse.ArgumentParser()
-    parser.add_argument("--child", nargs=4, required=True)
-    contender, molecules, platform, seconds = parser.parse_args(argv).child
+    what = parser.add_mutually_exclusive_group(required=True)
+    what.add_argument("--child", nargs=4)
+    what.add_argument("--compile", action="store_true")
+    args = parser.parse_args(argv)
+    if args.compile:
+        print(_first_use_of_kernels())
+        return 0
+    contender, molecules, platform, seconds = args.child
     print(json.dumps(measure(contender, int(molecules), platform, float(seconds))))
     return 0
 

@@ -99,6 +99,9 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--repetitions", type=_positive_int, default=3)
     bench.add_argument("--seconds", type=float, default=2.0, help="timed duration of each measurement")
     bench.add_argument("--output", type=Path, default=Path("."), help="folder for bench.json and bench.png")
+    bench.add_argument(
+        "--no-compile-time", action="store_true", help="skip timing the kernels' compilation (two extra processes)"
+    )
     run.set_defaults(handler=_run)
     bench.set_defaults(handler=_bench)
     for entry in entry_points(group=COMMAND_GROUP):
@@ -124,18 +127,29 @@ def _bench(args: argparse.Namespace) -> int:
         )
     make_output_folder(args.output)
     result = run_benchmark(
-        args.molecules, args.contenders, args.platform, args.repetitions, args.seconds, _progress_printer(sys.stderr)
+        args.molecules,
+        args.contenders,
+        args.platform,
+        args.repetitions,
+        args.seconds,
+        _progress_printer(sys.stderr),
+        compile_time=not args.no_compile_time,
     )
     write_results(result, args.output)
-    print(f"{'contender':>8} {'molecules':>9} {'steps/s':>10} {'evals/s':>10} {'ms/step':>9} {'peak MB':>8}")
+    print(f"{'contender':>16} {'molecules':>9} {'steps/s':>10} {'evals/s':>10} {'ms/step':>9} {'peak MB':>8}")
     for run in sorted(result["runs"], key=lambda r: (r["molecules"], r["contender"])):
         print(
-            f"{run['contender']:>8} {run['molecules']:9d} {run['steps_per_s']:10.1f} {run['force_evals_per_s']:10.1f} "
-            f"{run['time_per_step_ms']:9.3f} {run['peak_rss_mb']:8.0f}"
+            f"{run['contender']:>16} {run['molecules']:9d} {run['steps_per_s']:10.1f} "
+            f"{run['force_evals_per_s']:10.1f} {run['time_per_step_ms']:9.3f} {run['peak_rss_mb']:8.0f}"
         )
     for row in result["ratios"]:
         parts = [f"{key} = {value:.3f}" for key, value in row.items() if key != "molecules"]
         print(f"N = {row['molecules']}: " + ", ".join(parts))
+    if result.get("compile"):
+        print(
+            f"kernels: compiled in {result['compile']['compile_s']:.1f} s, loaded from the cache in "
+            f"{result['compile']['cached_s']:.2f} s"
+        )
     print(f"wrote {args.output / 'bench.json'} and {args.output / 'bench.png'}")
     return 0
 

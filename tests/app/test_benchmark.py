@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from omm_axes.app.benchmark import _slopes, markdown, run_benchmark
+from omm_axes.app.benchmark import _slopes, markdown, measure, measure_compile_time, parse_contender, run_benchmark
 from omm_axes.app.cli import main
 
 
@@ -21,6 +21,8 @@ def test_benchmark_on_a_tiny_system(tmp_path, capsys):
                 "force",
                 "verlet",
                 "paper",
+                "paper_numpy",
+                "splitting",
                 "rk4",
                 "numpy",
                 "--repetitions",
@@ -31,6 +33,7 @@ def test_benchmark_on_a_tiny_system(tmp_path, capsys):
                 "Reference",
                 "--output",
                 str(tmp_path),
+                "--no-compile-time",
             ]
         )
         == 0
@@ -39,7 +42,15 @@ def test_benchmark_on_a_tiny_system(tmp_path, capsys):
     assert (tmp_path / "bench.png").stat().st_size > 1000
     runs = {run["contender"]: run for run in result["runs"]}
     # Counted, not assumed: Gear's predictor-corrector makes one force evaluation per step, RK4 four.
-    expected = {"force": 1, "verlet": 1, "paper": 1, "rk4": 4, "numpy": 1}
+    expected = {
+        "force": 1,
+        "verlet": 1,
+        "paper": 1,
+        "paper_numpy": 1,
+        "splitting": 1,
+        "rk4": 4,
+        "numpy": 1,
+    }
     assert set(runs) == set(expected)
     for name, run in runs.items():
         assert run["molecules"] == 16 and run["steps_per_s"] > 0 and run["peak_rss_mb"] > 0
@@ -48,12 +59,30 @@ def test_benchmark_on_a_tiny_system(tmp_path, capsys):
     assert runs["numpy"]["platform"] == "NumPy" and runs["paper"]["platform"] == "Reference"
     (ratios,) = result["ratios"]
     assert ratios["paper_over_verlet_steps_per_s"] > 0
+    # The compiled path beside its NumPy reference, at the same size and from the same run.
+    assert ratios["paper_over_numpy_steps_per_s"] == pytest.approx(
+        runs["paper"]["steps_per_s"] / runs["paper_numpy"]["steps_per_s"]
+    )
+    assert "compile" not in result
+    table = (tmp_path / "bench.md").read_text()
+    assert "| 16 | paper_numpy |" in table and "| 16 | splitting |" in table
     assert "paper" in capsys.readouterr().out
+
+
+def test_calls_of_k_steps():
+    """paper@3 steps in calls of step(3), as Simulation.step between reports every 3 steps."""
+    result = measure("paper@3", 16, "Reference", seconds=0.02)
+    assert result["steps"] % 3 == 0 and result["evaluations_per_step"] == 1
 
 
 def test_bad_benchmark_requests():
     with pytest.raises(ValueError, match="unknown contenders"):
         run_benchmark([16], ["lammps"])
+    for bad in ("verlet@10", "paper@0", "numpy_numpy", "paper@x"):
+        with pytest.raises(ValueError, match="unknown contenders"):
+            parse_contender(bad)
+    assert parse_contender("splitting_numpy@100") == ("splitting", "numpy", 100)
+    assert parse_contender("paper") == ("paper", "numba", None)
     assert main(["bench", "--platform", "Metal", "--molecules", "16"]) == 2
 
 
@@ -80,3 +109,11 @@ def test_peak_memory_of_a_child_is_its_own():
     child = float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout)
     assert 10 < child < 250
     del ballast
+
+
+@pytest.mark.slow
+def test_compile_time_is_measured_in_a_fresh_cache():
+    """The first child compiles (seconds), the second loads the cache the first wrote (much less)."""
+    pytest.importorskip("numba")
+    timings = measure_compile_time()
+    assert timings["compile_s"] > 2 * timings["cached_s"] > 0
