@@ -37,13 +37,17 @@ __all__ = [
     "splitting_state",
 ]
 
-_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+_jit = numba.njit(cache=True, nogil=True)
+# The per-body helpers are inlined into the kernels (numba's own inlining): a call of a compiled
+# function with array arguments counts references on every array, which inside a loop over the
+# bodies costs more than the helper's arithmetic.
+_helper = numba.njit(cache=True, nogil=True, inline="always")
 
 #: The paper correction stops below this deviation (as ``correction.ROUND_OFF_DEVIATION``).
 _ROUND_OFF = 1e-15
 
 
-@_jit
+@_helper
 def _shift(z):
     """z <- P z, the Taylor shift by one step (Pascal matrix) of a Nordsieck history, in place.
 
@@ -70,7 +74,7 @@ def site_positions(centers, c, axes, u, coordinates, site_start, sites):
                 sites[s, d] = centers[cb + d] + (x0 * axes[ub + d] + x1 * axes[ub + 3 + d] + x2 * axes[ub + 6 + d])
 
 
-@_jit
+@_helper
 def _body_forces(b, site_forces, coordinates, site_start, center_force, axis_force):
     """F_R = sum_i f_i and F_k = sum_i x_ik f_i (3.8) of body ``b`` into the local arrays."""
     for d in range(3):
@@ -98,7 +102,7 @@ def generalized_forces(site_forces, coordinates, site_start, center_forces, axis
                 axis_forces[b, k, d] = axis[k, d]
 
 
-@_jit
+@_helper
 def _axes_acceleration(b, axes, velocity, axis_force, cv, cfi, cfk, inverse_lambdas, mu, out):
     """u_i-ddot = (F_i - sum_k mu_ik u_k) / lambda_i, multipliers (3.13) into ``mu``; zero on non-dynamical rows."""
     for i in range(3):
@@ -305,20 +309,21 @@ def adams_correct(predicted, corrector, h, derivative, corrected, coordinates, s
     site_positions(corrected[0], 0, corrected[0], 6 * n, coordinates, site_start, sites)
 
 
-@_jit
+@_helper
 def _correct_body_axes(a, m, gram, delta, new):
     """(4.1)-(4.2) on the first ``m`` rows of ``a`` in place; ``gram`` holds u_i.u_j on entry and on return."""
     for i in range(m):
         for j in range(m):
             target = 1.0 if i == j else 0.0
             delta[i, j] = (target - gram[i, j]) / (gram[i, i] + gram[j, j])
-    for i in range(3):
+    # Only the dynamical rows move (delta is zero elsewhere; the completion rebuilds the others).
+    for i in range(m):
         for d in range(3):
             total = a[i, d]
             for k in range(m):
                 total += delta[i, k] * a[k, d]
             new[i, d] = total
-    for i in range(3):
+    for i in range(m):
         for d in range(3):
             a[i, d] = new[i, d]
     for i in range(m):
@@ -326,7 +331,7 @@ def _correct_body_axes(a, m, gram, delta, new):
             gram[i, j] = a[i, 0] * a[j, 0] + a[i, 1] * a[j, 1] + a[i, 2] * a[j, 2]
 
 
-@_jit
+@_helper
 def _deviation(gram, m):
     worst = 0.0
     for i in range(m):
@@ -337,7 +342,45 @@ def _deviation(gram, m):
     return worst
 
 
-@_jit
+@_helper
+def _correct_body(a, v, m, correct, lagrangian, gram, delta, scratch, eps, work):
+    """Deviation of the axes ``a`` (first ``m`` rows), then (4.1)-(4.2) to round-off and in the Lagrangian
+    form (4.3)-(4.4) on ``v``, in place; returns the deviations before and after."""
+    for i in range(m):
+        for j in range(m):
+            gram[i, j] = a[i, 0] * a[j, 0] + a[i, 1] * a[j, 1] + a[i, 2] * a[j, 2]
+    first = _deviation(gram, m)
+    deviation = first
+    if correct:
+        for _ in range(4):
+            _correct_body_axes(a, m, gram, delta, scratch)
+            deviation = _deviation(gram, m)
+            if deviation <= _ROUND_OFF:
+                break
+        if lagrangian:
+            # (4.3)-(4.4): eps_ij = -(u_i.u_j-dot + u_j.u_i-dot) / 2 over dynamical pairs.
+            for i in range(m):
+                for j in range(m):
+                    eps[i, j] = -0.5 * (
+                        a[i, 0] * v[j, 0]
+                        + a[i, 1] * v[j, 1]
+                        + a[i, 2] * v[j, 2]
+                        + a[j, 0] * v[i, 0]
+                        + a[j, 1] * v[i, 1]
+                        + a[j, 2] * v[i, 2]
+                    )
+            for i in range(m):
+                for d in range(3):
+                    extra = 0.0
+                    for k in range(m):
+                        extra += eps[i, k] * a[k, d]
+                    work[d] = extra
+                for d in range(3):
+                    v[i, d] += work[d]
+    return first, deviation
+
+
+@_helper
 def _cross_into(a, b, out):
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
@@ -397,38 +440,18 @@ def finish_step(raw, old, radii, n_axes, correct, lagrangian, out, figures):
         rotated = radii[b] * math.sqrt(change)
         if rotated > turned:
             turned = rotated
-        for i in range(m):
-            for j in range(m):
-                gram[i, j] = a[i, 0] * a[j, 0] + a[i, 1] * a[j, 1] + a[i, 2] * a[j, 2]
-        deviation = _deviation(gram, m)
-        if deviation > before:
-            before = deviation
-        if correct and m > 0:
-            for _ in range(4):
-                _correct_body_axes(a, m, gram, delta, scratch)
-                deviation = _deviation(gram, m)
-                if deviation <= _ROUND_OFF:
-                    break
-            if lagrangian:
-                # (4.3)-(4.4): eps_ij = -(u_i.u_j-dot + u_j.u_i-dot) / 2 over dynamical pairs.
-                for i in range(m):
-                    for j in range(m):
-                        eps[i, j] = -0.5 * (
-                            a[i, 0] * v[j, 0]
-                            + a[i, 1] * v[j, 1]
-                            + a[i, 2] * v[j, 2]
-                            + a[j, 0] * v[i, 0]
-                            + a[j, 1] * v[i, 1]
-                            + a[j, 2] * v[i, 2]
-                        )
-                for i in range(m):
-                    for d in range(3):
-                        extra = 0.0
-                        for k in range(m):
-                            extra += eps[i, k] * a[k, d]
-                        work[d] = extra
-                    for d in range(3):
-                        v[i, d] += work[d]
+        # The body's kind as a constant in each branch: the inlined helper's loops then have fixed
+        # lengths and unroll (with the length a variable they ran several times slower).
+        if m == 3:
+            first, deviation = _correct_body(a, v, 3, correct, lagrangian, gram, delta, scratch, eps, work)
+        elif m == 2:
+            first, deviation = _correct_body(a, v, 2, correct, lagrangian, gram, delta, scratch, eps, work)
+        elif m == 1:
+            first, deviation = _correct_body(a, v, 1, correct, lagrangian, gram, delta, scratch, eps, work)
+        else:
+            first, deviation = 0.0, 0.0
+        if first > before:
+            before = first
         if deviation > after:
             after = deviation
         # Completion of the non-dynamical rows (correction.complete_axes).
@@ -543,7 +566,7 @@ def kick(momenta, angular, axes, center_forces, axis_forces, n_axes, duration):
                 angular[b, j] = 0.0
 
 
-@_jit
+@_helper
 def _principal_rotation(axes, angular, inertia, b, axis, duration):
     """Rotation about u_k by duration L_k / I_k (``splitting.principal_axis_rotation``) of body ``b``."""
     i = (axis + 1) % 3
