@@ -429,8 +429,11 @@ class AxisIntegrator(openmm.CustomIntegrator):
         n_particles = found.n_particles
         slot = 0
         for vector, slots in [(checkpoint.state, 2)] + [(row, self._row_slots) for row in rows]:
-            padded = np.zeros(3 * slots * n_particles)
-            padded[: vector.size] = vector
+            if vector.size == 3 * slots * n_particles and vector.flags.c_contiguous:
+                padded = vector  # fills its slots exactly (e.g. planar three-site bodies): no copy
+            else:
+                padded = np.zeros(3 * slots * n_particles)
+                padded[: vector.size] = vector
             for part in padded.reshape(slots, n_particles, 3):
                 self.setPerDofVariableByName(_STORE.format(slot), part)
                 slot += 1
