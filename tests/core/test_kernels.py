@@ -113,19 +113,29 @@ def test_compiled_steps_agree_with_numpy_to_round_off(method, form, kinds):
         assert abs(found[key] - expected[key]) <= max(1e-14, 1e-3 * expected[key]), key
 
 
-def test_compiled_steps_without_correction_agree():
+@pytest.mark.parametrize("form", ["lagrangian", "hamiltonian"])
+@pytest.mark.parametrize("correction", [None, "exact"])
+def test_compiled_steps_with_other_corrections_agree(correction, form):
+    """No correction (the completion alone, compiled) and the exact one (NumPy's, after compiled steps)."""
     kinds = KINDS["mixture"]
-    reference = AxisDynamics(_bodies(kinds), Tethers(_start(_bodies(kinds))[2]), correction=None, kernels="numpy")
-    compiled = AxisDynamics(_bodies(kinds), Tethers(_start(_bodies(kinds))[2]), correction=None, kernels="numba")
-    for dynamics in (reference, compiled):
-        dynamics.set_site_state(*_start(_bodies(kinds))[:2])
+    positions, velocities, anchors = _start(_bodies(kinds))
+    runs = []
+    for implementation in ("numpy", "numba"):
+        dynamics = AxisDynamics(
+            _bodies(kinds), Tethers(anchors), form=form, correction=correction, kernels=implementation
+        )
+        dynamics.set_site_state(positions, velocities)
         dynamics.step(50)
+        runs.append(dynamics)
+    reference, compiled = runs
     np.testing.assert_allclose(compiled.site_positions(), reference.site_positions(), rtol=0, atol=TOLERANCE)
-    # Without the correction the drift stays: both see the same deviation grow.
-    assert compiled.diagnostics()["constraint_deviation"] > 1e-14
-    assert compiled.diagnostics()["constraint_deviation"] == pytest.approx(
-        reference.diagnostics()["constraint_deviation"], rel=1e-3
-    )
+    np.testing.assert_allclose(compiled.site_velocities(), reference.site_velocities(), rtol=0, atol=TOLERANCE)
+    found, expected = compiled.diagnostics()["constraint_deviation"], reference.diagnostics()["constraint_deviation"]
+    if correction is None:
+        # Without the correction the drift stays: both see the same deviation grow.
+        assert found > 1e-14 and found == pytest.approx(expected, rel=1e-3)
+    else:
+        assert found < 1e-14
 
 
 def test_compiled_step_reports_divergence_like_numpy():
