@@ -179,3 +179,37 @@ def test_numpy_is_used_when_numba_cannot_be_imported(monkeypatch):
 def test_unknown_kernels_are_refused():
     with pytest.raises(ValueError, match="choose one of: auto, numba, numpy"):
         AxisDynamics(_bodies(["planar"]), None, kernels="cuda")
+
+
+def test_a_changed_scheme_is_not_replaced_by_the_compiled_step():
+    """A subclass (a thermostat's stage between the kicks) runs its own step until it declares compiled stages."""
+    from omm_axes.core.schemes import AdamsPredictorCorrector, GearPredictorCorrector, SplittingScheme
+
+    class Thermostatted(SplittingScheme):
+        calls = 0
+
+        def advance(self, derivative, y):
+            Thermostatted.calls += 1
+            return super().advance(derivative, y)
+
+    class Declared(SplittingScheme):
+        compiled_kernels = True
+
+    assert SplittingScheme.compiled_kernels and GearPredictorCorrector.compiled_kernels
+    assert AdamsPredictorCorrector.compiled_kernels and Declared.compiled_kernels
+    assert not Thermostatted.compiled_kernels
+    assert not type("Changed", (GearPredictorCorrector,), {}).compiled_kernels
+    bodies = _bodies(KINDS["planar"])
+    positions, velocities, anchors = _start(bodies)
+    dynamics = AxisDynamics(bodies, Tethers(anchors), method="splitting", kernels="numba")
+    dynamics.set_site_state(positions, velocities)
+    reference = AxisDynamics(bodies, Tethers(anchors), method="splitting", kernels="numpy")
+    reference.set_site_state(positions, velocities)
+    dynamics._method = Thermostatted(dynamics.timestep, dynamics.form)
+    compiled = dynamics.form.compiled
+    stages = []
+    compiled.splitting_step = lambda *arguments: stages.append(arguments)  # must not be called
+    dynamics.step(5)
+    reference.step(5)
+    assert Thermostatted.calls == 5 and not stages
+    np.testing.assert_allclose(dynamics.site_positions(), reference.site_positions(), rtol=0, atol=TOLERANCE)

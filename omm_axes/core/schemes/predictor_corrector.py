@@ -208,6 +208,15 @@ class PredictorCorrector:
 
     name = "paper"
     variant: str = ""
+    #: Whether the step may run the form's compiled kernels (``compiled``): Gear's and Adams' steps
+    #: declare True; any other subclass gets False unless it declares its own value, so that a
+    #: changed step is never replaced by the compiled one of its parent.
+    compiled_kernels = False
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.compiled_kernels = bool(cls.__dict__.get("compiled_kernels", False))
+
     history_vectors: HistoryVectors = "state"
     default_corrector_iterations = 1
     _least_start_steps = 0  # the least start_steps is order + this
@@ -368,6 +377,7 @@ class GearPredictorCorrector(PredictorCorrector):
 
     variant = "gear"
     history_vectors = "positions"
+    compiled_kernels = True
     _least_start_steps = -2
 
     def _corrector_vector(self) -> NDArray[np.float64]:
@@ -423,7 +433,7 @@ class GearPredictorCorrector(PredictorCorrector):
             raise RuntimeError("advance() again before accept(): the history is updated in place; make a new scheme")
         layout, h = self._layout(y.size), self.timestep
         z = self._history()  # updated in place: predicted, then corrected
-        if self.compiled is not None and self.corrector_iterations == 1:
+        if self.compiled is not None and self.compiled_kernels and self.corrector_iterations == 1:
             # The same PEC step, prediction and correction each one compiled pass over the bodies.
             raw = self.compiled.gear_step(z, self._l, h)
             self._pending = z
@@ -463,6 +473,7 @@ class AdamsPredictorCorrector(PredictorCorrector):
 
     variant = "adams"
     default_corrector_iterations = 2
+    compiled_kernels = True
     _least_start_steps = -1
 
     def _corrector_vector(self) -> NDArray[np.float64]:
@@ -491,7 +502,7 @@ class AdamsPredictorCorrector(PredictorCorrector):
         self._began(nordsieck)
 
     def _step(self, derivative: Derivative, y: NDArray) -> NDArray:
-        if self.compiled is not None:
+        if self.compiled is not None and self.compiled_kernels:
             corrected = self.compiled.adams_step(self._history(), self._l, self.timestep, self.corrector_iterations)
             self._pending = corrected
             return corrected[0].copy()

@@ -68,6 +68,14 @@ class SplittingScheme:
 
     name = "splitting"
     variant: str | None = None
+    #: Whether :meth:`advance` may run the form's compiled step. A subclass that changes the step
+    #: (a thermostat's stage between the kicks) gets False unless it declares its own value, so that
+    #: the compiled step, which knows only this scheme's stages, never replaces its step silently.
+    compiled_kernels = True
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.compiled_kernels = bool(cls.__dict__.get("compiled_kernels", False))
 
     def __init__(self, timestep: float, system: SplittingSystem):
         self.timestep = float(timestep)
@@ -128,7 +136,7 @@ class SplittingScheme:
         runs as one compiled pass per stage (:meth:`~omm_axes.core.kernels.CompiledForm.splitting_step`).
         """
         compiled = getattr(self.system, "compiled", None)
-        if compiled is not None and self._row is not None:
+        if compiled is not None and self._row is not None and self.compiled_kernels:
             raw_y, self._pending_row = compiled.splitting_step(y, self._row, self.timestep, self._sequence)
             self._raw = None
             return raw_y
