@@ -45,6 +45,8 @@ _helper = numba.njit(cache=True, nogil=True, inline="always")
 
 #: The paper correction stops below this deviation (as ``correction.ROUND_OFF_DEVIATION``).
 _ROUND_OFF = 1e-15
+#: The largest finite float64: |x| <= this is False exactly for NaN and infinities.
+_LARGEST = np.finfo(np.float64).max
 
 
 @_helper
@@ -387,6 +389,172 @@ def _cross_into(a, b, out):
     out[2] = a[0] * b[1] - a[1] * b[0]
 
 
+@_helper
+def _finite(x):
+    """False exactly for NaN and infinities."""
+    return abs(x) <= _LARGEST
+
+
+@_helper
+def _finish_planar(raw, old, out, o, q, radius, correct, lagrangian):
+    """:func:`finish_step` for one planar body (two dynamical axes), in scalars.
+
+    The axes' rows start at ``o``, their rates' at ``q``; returns (raw finite, radius * ||change||,
+    deviation before, deviation after, corrected finite). The same arithmetic as the general
+    path, written out so that it stays in registers (several times faster than small arrays).
+    """
+    finite = True
+    for j in range(9):
+        finite &= _finite(raw[o + j]) and _finite(raw[q + j])
+    u00, u01, u02, u10, u11, u12 = raw[o], raw[o + 1], raw[o + 2], raw[o + 3], raw[o + 4], raw[o + 5]
+    v00, v01, v02, v10, v11, v12 = raw[q], raw[q + 1], raw[q + 2], raw[q + 3], raw[q + 4], raw[q + 5]
+    change = (
+        (u00 - old[o]) ** 2
+        + (u01 - old[o + 1]) ** 2
+        + (u02 - old[o + 2]) ** 2
+        + (u10 - old[o + 3]) ** 2
+        + (u11 - old[o + 4]) ** 2
+        + (u12 - old[o + 5]) ** 2
+    )
+    g00 = u00 * u00 + u01 * u01 + u02 * u02
+    g11 = u10 * u10 + u11 * u11 + u12 * u12
+    g01 = u00 * u10 + u01 * u11 + u02 * u12
+    first = max(abs(g00 - 1.0), abs(g11 - 1.0), abs(g01))
+    deviation = first
+    if correct:
+        for _ in range(4):
+            # (4.2): delta_ij = (delta_ij - u_i.u_j) / (|u_i|^2 + |u_j|^2); (4.1): u_i += sum_k delta_ik u_k.
+            d00 = (1.0 - g00) / (g00 + g00)
+            d11 = (1.0 - g11) / (g11 + g11)
+            d01 = (0.0 - g01) / (g00 + g11)
+            u00, u01, u02, u10, u11, u12 = (
+                u00 + (d00 * u00 + d01 * u10),
+                u01 + (d00 * u01 + d01 * u11),
+                u02 + (d00 * u02 + d01 * u12),
+                u10 + (d01 * u00 + d11 * u10),
+                u11 + (d01 * u01 + d11 * u11),
+                u12 + (d01 * u02 + d11 * u12),
+            )
+            g00 = u00 * u00 + u01 * u01 + u02 * u02
+            g11 = u10 * u10 + u11 * u11 + u12 * u12
+            g01 = u00 * u10 + u01 * u11 + u02 * u12
+            deviation = max(abs(g00 - 1.0), abs(g11 - 1.0), abs(g01))
+            if deviation <= _ROUND_OFF:
+                break
+        if lagrangian:
+            # (4.3)-(4.4): eps_ij = -(u_i.u_j-dot + u_j.u_i-dot) / 2, u_i-dot += sum_k eps_ik u_k.
+            e00 = -(u00 * v00 + u01 * v01 + u02 * v02)
+            e11 = -(u10 * v10 + u11 * v11 + u12 * v12)
+            e01 = -0.5 * ((u00 * v10 + u01 * v11 + u02 * v12) + (u10 * v00 + u11 * v01 + u12 * v02))
+            v00, v01, v02, v10, v11, v12 = (
+                v00 + (e00 * u00 + e01 * u10),
+                v01 + (e00 * u01 + e01 * u11),
+                v02 + (e00 * u02 + e01 * u12),
+                v10 + (e01 * u00 + e11 * u10),
+                v11 + (e01 * u01 + e11 * u11),
+                v12 + (e01 * u02 + e11 * u12),
+            )
+    # Completion: u_3 = u_1 x u_2 and, in the Lagrangian form, u_3-dot = u_1-dot x u_2 + u_1 x u_2-dot.
+    out[o], out[o + 1], out[o + 2], out[o + 3], out[o + 4], out[o + 5] = u00, u01, u02, u10, u11, u12
+    out[o + 6] = u01 * u12 - u02 * u11
+    out[o + 7] = u02 * u10 - u00 * u12
+    out[o + 8] = u00 * u11 - u01 * u10
+    if lagrangian:
+        out[q], out[q + 1], out[q + 2], out[q + 3], out[q + 4], out[q + 5] = v00, v01, v02, v10, v11, v12
+        out[q + 6] = (v01 * u12 - v02 * u11) + (u01 * v12 - u02 * v11)
+        out[q + 7] = (v02 * u10 - v00 * u12) + (u02 * v10 - u00 * v12)
+        out[q + 8] = (v00 * u11 - v01 * u10) + (u00 * v11 - u01 * v10)
+    else:
+        for j in range(9):
+            out[q + j] = raw[q + j]
+    finite_out = True
+    for j in range(9):
+        finite_out &= _finite(out[o + j]) and _finite(out[q + j])
+    return finite, radius * math.sqrt(change), first, deviation, finite_out
+
+
+@_helper
+def _finish_spatial(raw, old, out, o, q, radius, correct, lagrangian):
+    """:func:`finish_step` for one 3-D body (three dynamical axes), in scalars; as :func:`_finish_planar`."""
+    finite = True
+    for j in range(9):
+        finite &= _finite(raw[o + j]) and _finite(raw[q + j])
+    u00, u01, u02, u10, u11, u12 = raw[o], raw[o + 1], raw[o + 2], raw[o + 3], raw[o + 4], raw[o + 5]
+    u20, u21, u22 = raw[o + 6], raw[o + 7], raw[o + 8]
+    v00, v01, v02, v10, v11, v12 = raw[q], raw[q + 1], raw[q + 2], raw[q + 3], raw[q + 4], raw[q + 5]
+    v20, v21, v22 = raw[q + 6], raw[q + 7], raw[q + 8]
+    change = 0.0
+    for j in range(9):
+        change += (raw[o + j] - old[o + j]) ** 2
+    g00 = u00 * u00 + u01 * u01 + u02 * u02
+    g11 = u10 * u10 + u11 * u11 + u12 * u12
+    g22 = u20 * u20 + u21 * u21 + u22 * u22
+    g01 = u00 * u10 + u01 * u11 + u02 * u12
+    g02 = u00 * u20 + u01 * u21 + u02 * u22
+    g12 = u10 * u20 + u11 * u21 + u12 * u22
+    first = max(abs(g00 - 1.0), abs(g11 - 1.0), abs(g22 - 1.0), abs(g01), abs(g02), abs(g12))
+    deviation = first
+    if correct:
+        for _ in range(4):
+            d00 = (1.0 - g00) / (g00 + g00)
+            d11 = (1.0 - g11) / (g11 + g11)
+            d22 = (1.0 - g22) / (g22 + g22)
+            d01 = (0.0 - g01) / (g00 + g11)
+            d02 = (0.0 - g02) / (g00 + g22)
+            d12 = (0.0 - g12) / (g11 + g22)
+            u00, u01, u02, u10, u11, u12, u20, u21, u22 = (
+                u00 + (d00 * u00 + d01 * u10 + d02 * u20),
+                u01 + (d00 * u01 + d01 * u11 + d02 * u21),
+                u02 + (d00 * u02 + d01 * u12 + d02 * u22),
+                u10 + (d01 * u00 + d11 * u10 + d12 * u20),
+                u11 + (d01 * u01 + d11 * u11 + d12 * u21),
+                u12 + (d01 * u02 + d11 * u12 + d12 * u22),
+                u20 + (d02 * u00 + d12 * u10 + d22 * u20),
+                u21 + (d02 * u01 + d12 * u11 + d22 * u21),
+                u22 + (d02 * u02 + d12 * u12 + d22 * u22),
+            )
+            g00 = u00 * u00 + u01 * u01 + u02 * u02
+            g11 = u10 * u10 + u11 * u11 + u12 * u12
+            g22 = u20 * u20 + u21 * u21 + u22 * u22
+            g01 = u00 * u10 + u01 * u11 + u02 * u12
+            g02 = u00 * u20 + u01 * u21 + u02 * u22
+            g12 = u10 * u20 + u11 * u21 + u12 * u22
+            deviation = max(abs(g00 - 1.0), abs(g11 - 1.0), abs(g22 - 1.0), abs(g01), abs(g02), abs(g12))
+            if deviation <= _ROUND_OFF:
+                break
+        if lagrangian:
+            m00 = u00 * v00 + u01 * v01 + u02 * v02
+            m11 = u10 * v10 + u11 * v11 + u12 * v12
+            m22 = u20 * v20 + u21 * v21 + u22 * v22
+            m01 = u00 * v10 + u01 * v11 + u02 * v12
+            m10 = u10 * v00 + u11 * v01 + u12 * v02
+            m02 = u00 * v20 + u01 * v21 + u02 * v22
+            m20 = u20 * v00 + u21 * v01 + u22 * v02
+            m12 = u10 * v20 + u11 * v21 + u12 * v22
+            m21 = u20 * v10 + u21 * v11 + u22 * v12
+            e00, e11, e22 = -m00, -m11, -m22
+            e01, e02, e12 = -0.5 * (m01 + m10), -0.5 * (m02 + m20), -0.5 * (m12 + m21)
+            v00, v01, v02, v10, v11, v12, v20, v21, v22 = (
+                v00 + (e00 * u00 + e01 * u10 + e02 * u20),
+                v01 + (e00 * u01 + e01 * u11 + e02 * u21),
+                v02 + (e00 * u02 + e01 * u12 + e02 * u22),
+                v10 + (e01 * u00 + e11 * u10 + e12 * u20),
+                v11 + (e01 * u01 + e11 * u11 + e12 * u21),
+                v12 + (e01 * u02 + e11 * u12 + e12 * u22),
+                v20 + (e02 * u00 + e12 * u10 + e22 * u20),
+                v21 + (e02 * u01 + e12 * u11 + e22 * u21),
+                v22 + (e02 * u02 + e12 * u12 + e22 * u22),
+            )
+    out[o], out[o + 1], out[o + 2], out[o + 3], out[o + 4], out[o + 5] = u00, u01, u02, u10, u11, u12
+    out[o + 6], out[o + 7], out[o + 8] = u20, u21, u22
+    out[q], out[q + 1], out[q + 2], out[q + 3], out[q + 4], out[q + 5] = v00, v01, v02, v10, v11, v12
+    out[q + 6], out[q + 7], out[q + 8] = v20, v21, v22
+    finite_out = True
+    for j in range(9):
+        finite_out &= _finite(out[o + j]) and _finite(out[q + j])
+    return finite, radius * math.sqrt(change), first, deviation, finite_out
+
+
 @_jit
 def finish_step(raw, old, radii, n_axes, correct, lagrangian, out, figures):
     """The checks, the section-4 correction and the completion of a step's raw result, in one pass.
@@ -397,14 +565,15 @@ def finish_step(raw, old, radii, n_axes, correct, lagrangian, out, figures):
     Lagrangian form (4.3)-(4.4); otherwise the completion only. ``lagrangian``: the axis rate is
     u-dot (corrected and completed); otherwise it is the momenta p, left as they are.
 
-    ``figures`` receives: [0] the sum of ``raw`` (non-finite if any entry is), [1] the largest
+    ``figures`` receives: [0] 0 if every entry of ``raw`` is finite, else NaN, [1] the largest
     |R - R_old| component, [2] the largest radius * ||change of the dynamical rows||, [3] the
-    deviation max |u_i.u_j - delta_ij| of the raw axes, [4] that of the stored axes, [5] the
-    sum of ``out``.
+    deviation max |u_i.u_j - delta_ij| of the raw axes, [4] that of the stored axes, [5] as [0]
+    for ``out``. Planar and 3-D bodies go through scalar versions of the same arithmetic
+    (:func:`_finish_planar`, :func:`_finish_spatial`), linear bodies and points through small arrays.
     """
     n = radii.size
-    total = 0.0
-    total_out = 0.0
+    finite = True
+    finite_out = True
     moved = 0.0
     turned = 0.0
     before = 0.0
@@ -420,21 +589,38 @@ def finish_step(raw, old, radii, n_axes, correct, lagrangian, out, figures):
     for b in range(n):
         for d in range(3):
             i = 3 * b + d
-            total += raw[i] + raw[3 * n + i]
+            finite &= _finite(raw[i]) and _finite(raw[3 * n + i])
             step = abs(raw[i] - old[i])
             if step > moved:
                 moved = step
             out[i] = raw[i]
             out[3 * n + i] = raw[3 * n + i]
-            total_out += out[i] + out[3 * n + i]
+            finite_out &= _finite(out[i]) and _finite(out[3 * n + i])
         m = n_axes[b]
+        if m >= 2:
+            # Planar and 3-D bodies, the usual molecules, in scalars; linear bodies and points below.
+            o = 6 * n + 9 * b
+            if m == 2:
+                ok, rotated, first, deviation, ok_out = _finish_planar(
+                    raw, old, out, o, 9 * n + o, radii[b], correct, lagrangian
+                )
+            else:
+                ok, rotated, first, deviation, ok_out = _finish_spatial(
+                    raw, old, out, o, 9 * n + o, radii[b], correct, lagrangian
+                )
+            finite &= ok
+            finite_out &= ok_out
+            turned = max(turned, rotated)
+            before = max(before, first)
+            after = max(after, deviation)
+            continue
         change = 0.0
         for k in range(3):
             for d in range(3):
                 i = 6 * n + 9 * b + 3 * k + d
                 a[k, d] = raw[i]
                 v[k, d] = raw[9 * n + i]
-                total += a[k, d] + v[k, d]
+                finite &= _finite(a[k, d]) and _finite(v[k, d])
                 if k < m:
                     change += (a[k, d] - old[i]) ** 2
         rotated = radii[b] * math.sqrt(change)
@@ -497,13 +683,13 @@ def finish_step(raw, old, radii, n_axes, correct, lagrangian, out, figures):
                 i = 6 * n + 9 * b + 3 * k + d
                 out[i] = a[k, d]
                 out[9 * n + i] = v[k, d]
-                total_out += a[k, d] + v[k, d]
-    figures[0] = total
+                finite_out &= _finite(a[k, d]) and _finite(v[k, d])
+    figures[0] = 0.0 if finite else math.nan
     figures[1] = moved
     figures[2] = turned
     figures[3] = before
     figures[4] = after
-    figures[5] = total_out
+    figures[5] = 0.0 if finite_out else math.nan
 
 
 @_jit
