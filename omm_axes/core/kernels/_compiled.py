@@ -105,50 +105,93 @@ def generalized_forces(site_forces, coordinates, site_start, center_forces, axis
 
 
 @_helper
-def _axes_acceleration(b, axes, velocity, axis_force, cv, cfi, cfk, inverse_lambdas, mu, out):
-    """u_i-ddot = (F_i - sum_k mu_ik u_k) / lambda_i, multipliers (3.13) into ``mu``; zero on non-dynamical rows."""
-    for i in range(3):
-        for k in range(3):
-            vv = 0.0
-            uf_ik = 0.0  # u_i . F_k
-            uf_ki = 0.0  # u_k . F_i
-            for d in range(3):
-                vv += velocity[i, d] * velocity[k, d]
-                uf_ik += axes[i, d] * axis_force[k, d]
-                uf_ki += axes[k, d] * axis_force[i, d]
-            mu[i, k] = cv[b, i, k] * vv + cfi[b, i, k] * uf_ki + cfk[b, i, k] * uf_ik
-    for i in range(3):
-        for d in range(3):
-            total = axis_force[i, d]
-            for k in range(3):
-                total -= mu[i, k] * axes[k, d]
-            out[i, d] = total * inverse_lambdas[b, i]
+def _lagrangian_body(b, q, ua, p, va, divisor, site_forces, coordinates, site_start, cv, cfi, cfk, inverse_lambdas):
+    """F_R (3.8) and u_i-ddot (3.11), (3.13)-(3.14) of body ``b`` in scalars: a 12-tuple (F_R, then u-ddot by rows).
+
+    The axes are ``q[ua:ua + 9]`` (rows u_k), the axis velocities ``p[va:va + 9] / divisor``;
+    u_i-ddot = (F_i - sum_k mu_ik u_k) / lambda_i with the multipliers (3.13), zero on non-dynamical
+    rows (their coefficients and 1 / lambda_i are zero); kept in registers.
+    """
+    f0 = f1 = f2 = 0.0
+    F00 = F01 = F02 = F10 = F11 = F12 = F20 = F21 = F22 = 0.0
+    for s in range(site_start[b], site_start[b + 1]):
+        x0, x1, x2 = coordinates[s, 0], coordinates[s, 1], coordinates[s, 2]
+        g0, g1, g2 = site_forces[s, 0], site_forces[s, 1], site_forces[s, 2]
+        f0 += g0
+        f1 += g1
+        f2 += g2
+        F00 += x0 * g0
+        F01 += x0 * g1
+        F02 += x0 * g2
+        F10 += x1 * g0
+        F11 += x1 * g1
+        F12 += x1 * g2
+        F20 += x2 * g0
+        F21 += x2 * g1
+        F22 += x2 * g2
+    u00, u01, u02, u10, u11, u12 = q[ua], q[ua + 1], q[ua + 2], q[ua + 3], q[ua + 4], q[ua + 5]
+    u20, u21, u22 = q[ua + 6], q[ua + 7], q[ua + 8]
+    v00, v01, v02 = p[va] / divisor, p[va + 1] / divisor, p[va + 2] / divisor
+    v10, v11, v12 = p[va + 3] / divisor, p[va + 4] / divisor, p[va + 5] / divisor
+    v20, v21, v22 = p[va + 6] / divisor, p[va + 7] / divisor, p[va + 8] / divisor
+    # u_i . u_k-dot products and u_i . F_k
+    w00 = v00 * v00 + v01 * v01 + v02 * v02
+    w11 = v10 * v10 + v11 * v11 + v12 * v12
+    w22 = v20 * v20 + v21 * v21 + v22 * v22
+    w01 = v00 * v10 + v01 * v11 + v02 * v12
+    w02 = v00 * v20 + v01 * v21 + v02 * v22
+    w12 = v10 * v20 + v11 * v21 + v12 * v22
+    a00 = u00 * F00 + u01 * F01 + u02 * F02  # a_ik = u_i . F_k
+    a01 = u00 * F10 + u01 * F11 + u02 * F12
+    a02 = u00 * F20 + u01 * F21 + u02 * F22
+    a10 = u10 * F00 + u11 * F01 + u12 * F02
+    a11 = u10 * F10 + u11 * F11 + u12 * F12
+    a12 = u10 * F20 + u11 * F21 + u12 * F22
+    a20 = u20 * F00 + u21 * F01 + u22 * F02
+    a21 = u20 * F10 + u21 * F11 + u22 * F12
+    a22 = u20 * F20 + u21 * F21 + u22 * F22
+    # mu_ik = cv_ik v_i.v_k + cfi_ik u_k.F_i + cfk_ik u_i.F_k  (3.13)
+    m00 = cv[b, 0, 0] * w00 + cfi[b, 0, 0] * a00 + cfk[b, 0, 0] * a00
+    m01 = cv[b, 0, 1] * w01 + cfi[b, 0, 1] * a10 + cfk[b, 0, 1] * a01
+    m02 = cv[b, 0, 2] * w02 + cfi[b, 0, 2] * a20 + cfk[b, 0, 2] * a02
+    m10 = cv[b, 1, 0] * w01 + cfi[b, 1, 0] * a01 + cfk[b, 1, 0] * a10
+    m11 = cv[b, 1, 1] * w11 + cfi[b, 1, 1] * a11 + cfk[b, 1, 1] * a11
+    m12 = cv[b, 1, 2] * w12 + cfi[b, 1, 2] * a21 + cfk[b, 1, 2] * a12
+    m20 = cv[b, 2, 0] * w02 + cfi[b, 2, 0] * a02 + cfk[b, 2, 0] * a20
+    m21 = cv[b, 2, 1] * w12 + cfi[b, 2, 1] * a12 + cfk[b, 2, 1] * a21
+    m22 = cv[b, 2, 2] * w22 + cfi[b, 2, 2] * a22 + cfk[b, 2, 2] * a22
+    i0, i1, i2 = inverse_lambdas[b, 0], inverse_lambdas[b, 1], inverse_lambdas[b, 2]
+    return (
+        f0,
+        f1,
+        f2,
+        (F00 - (m00 * u00 + m01 * u10 + m02 * u20)) * i0,
+        (F01 - (m00 * u01 + m01 * u11 + m02 * u21)) * i0,
+        (F02 - (m00 * u02 + m01 * u12 + m02 * u22)) * i0,
+        (F10 - (m10 * u00 + m11 * u10 + m12 * u20)) * i1,
+        (F11 - (m10 * u01 + m11 * u11 + m12 * u21)) * i1,
+        (F12 - (m10 * u02 + m11 * u12 + m12 * u22)) * i1,
+        (F20 - (m20 * u00 + m21 * u10 + m22 * u20)) * i2,
+        (F21 - (m20 * u01 + m21 * u11 + m22 * u21)) * i2,
+        (F22 - (m20 * u02 + m21 * u12 + m22 * u22)) * i2,
+    )
 
 
 @_jit
 def lagrangian_derivative(y, site_forces, coordinates, site_start, masses, cv, cfi, cfk, inverse_lambdas, out):
     """f(y) of the Lagrangian form, y = (R, R-dot, U, U-dot): (R-dot, F_R / m, U-dot, U-ddot)."""
     n = masses.size
-    center = np.empty(3)
-    force = np.empty((3, 3))
-    axes = np.empty((3, 3))
-    velocity = np.empty((3, 3))
-    acceleration = np.empty((3, 3))
-    mu = np.empty((3, 3))
     for b in range(n):
-        _body_forces(b, site_forces, coordinates, site_start, center, force)
+        ua = 6 * n + 9 * b
+        result = _lagrangian_body(
+            b, y, ua, y, 9 * n + ua, 1.0, site_forces, coordinates, site_start, cv, cfi, cfk, inverse_lambdas
+        )
         for d in range(3):
             out[3 * b + d] = y[3 * n + 3 * b + d]
-            out[3 * n + 3 * b + d] = center[d] / masses[b]
-        for k in range(3):
-            for d in range(3):
-                axes[k, d] = y[6 * n + 9 * b + 3 * k + d]
-                velocity[k, d] = y[15 * n + 9 * b + 3 * k + d]
-        _axes_acceleration(b, axes, velocity, force, cv, cfi, cfk, inverse_lambdas, mu, acceleration)
-        for k in range(3):
-            for d in range(3):
-                out[6 * n + 9 * b + 3 * k + d] = velocity[k, d]
-                out[15 * n + 9 * b + 3 * k + d] = acceleration[k, d]
+            out[3 * n + 3 * b + d] = result[d] / masses[b]
+        for j in range(9):
+            out[ua + j] = y[9 * n + ua + j]
+            out[9 * n + ua + j] = result[3 + j]
 
 
 @_jit
@@ -171,38 +214,30 @@ def gear_correct(z, corrector, h, site_forces, coordinates, site_start, masses, 
     corrected z_0 and z_1 / h (the Lagrangian layout).
     """
     n = masses.size
-    center = np.empty(3)
-    force = np.empty((3, 3))
-    axes = np.empty((3, 3))
-    velocity = np.empty((3, 3))
-    acceleration = np.empty((3, 3))
-    mu = np.empty((3, 3))
     half = 0.5 * h * h
     rows = z.shape[0]
     residuals = np.empty(z.shape[1])
     l0 = corrector[0]
     l1 = corrector[1]
+    q0 = z[0]
+    q1 = z[1]
     for b in range(n):
-        _body_forces(b, site_forces, coordinates, site_start, center, force)
-        for k in range(3):
-            for d in range(3):
-                column = 3 * n + 9 * b + 3 * k + d
-                axes[k, d] = z[0, column]
-                velocity[k, d] = z[1, column] / h
-        _axes_acceleration(b, axes, velocity, force, cv, cfi, cfk, inverse_lambdas, mu, acceleration)
+        ua = 3 * n + 9 * b
+        result = _lagrangian_body(
+            b, q0, ua, q1, ua, h, site_forces, coordinates, site_start, cv, cfi, cfk, inverse_lambdas
+        )
         for d in range(3):
             column = 3 * b + d
-            residual = half * (center[d] / masses[b]) - z[2, column]
+            residual = half * (result[d] / masses[b]) - z[2, column]
             residuals[column] = residual
             y[column] = z[0, column] + l0 * residual
             y[3 * n + column] = (z[1, column] + l1 * residual) / h
-        for k in range(3):
-            for d in range(3):
-                column = 3 * n + 9 * b + 3 * k + d
-                residual = half * acceleration[k, d] - z[2, column]
-                residuals[column] = residual
-                y[6 * n + 9 * b + 3 * k + d] = z[0, column] + l0 * residual
-                y[15 * n + 9 * b + 3 * k + d] = (z[1, column] + l1 * residual) / h
+        for j in range(9):
+            column = ua + j
+            residual = half * result[3 + j] - z[2, column]
+            residuals[column] = residual
+            y[6 * n + 9 * b + j] = z[0, column] + l0 * residual
+            y[15 * n + 9 * b + j] = (z[1, column] + l1 * residual) / h
     # The history rows take the residuals row by row (contiguous, vectorized), as z_j += l_j * residual.
     for j in range(rows):
         coefficient = corrector[j]
@@ -626,13 +661,8 @@ def finish_step(raw, old, radii, n_axes, correct, lagrangian, out, figures):
         rotated = radii[b] * math.sqrt(change)
         if rotated > turned:
             turned = rotated
-        # The body's kind as a constant in each branch: the inlined helper's loops then have fixed
-        # lengths and unroll (with the length a variable they ran several times slower).
-        if m == 3:
-            first, deviation = _correct_body(a, v, 3, correct, lagrangian, gram, delta, scratch, eps, work)
-        elif m == 2:
-            first, deviation = _correct_body(a, v, 2, correct, lagrangian, gram, delta, scratch, eps, work)
-        elif m == 1:
+        # The body's kind as a constant: the inlined helper's loops then have fixed lengths and unroll.
+        if m == 1:
             first, deviation = _correct_body(a, v, 1, correct, lagrangian, gram, delta, scratch, eps, work)
         else:
             first, deviation = 0.0, 0.0
