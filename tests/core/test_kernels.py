@@ -213,3 +213,26 @@ def test_a_changed_scheme_is_not_replaced_by_the_compiled_step():
     reference.step(5)
     assert Thermostatted.calls == 5 and not stages
     np.testing.assert_allclose(dynamics.site_positions(), reference.site_positions(), rtol=0, atol=TOLERANCE)
+
+
+@pytest.mark.parametrize("rows", [8, 6])
+def test_compiled_prediction_is_the_pascal_shift_bit_for_bit(rows):
+    """The prediction adds in the order of predict_in_place (the paper's order unrolled, others row by row)."""
+    from omm_axes.core.kernels import _compiled
+    from omm_axes.core.schemes import predict_in_place
+
+    rng = np.random.default_rng(5)
+    bodies = _bodies(KINDS["mixture"])
+    n = len(bodies)
+    z = rng.normal(size=(rows, 12 * n))
+    expected = z.copy()
+    predict_in_place(expected)
+    coordinates = np.concatenate([body.body_coordinates for body in bodies])
+    site_start = np.cumsum([0] + [body.n_sites for body in bodies]).astype(np.int64)
+    sites = np.empty((len(coordinates), 3))
+    _compiled.gear_predict_sites(z, coordinates, site_start, sites)
+    assert np.array_equal(z, expected)
+    centers, axes = expected[0, : 3 * n].reshape(n, 3), expected[0, 3 * n :].reshape(n, 3, 3)
+    body_of_site = np.repeat(np.arange(n), [body.n_sites for body in bodies])
+    reference = centers[body_of_site] + np.einsum("sk,skd->sd", coordinates, axes[body_of_site])
+    np.testing.assert_allclose(sites, reference, rtol=0, atol=1e-14)

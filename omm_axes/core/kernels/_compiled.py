@@ -58,6 +58,43 @@ def _shift(z):
     """
     last = z.shape[0] - 1
     size = z.shape[1]
+    if last == 7:
+        # The paper's order: each column's eight values in registers, the same additions in the same
+        # order (bit for bit), one pass over memory instead of 28, about four times faster.
+        for i in range(size):
+            a0, a1, a2, a3 = z[0, i], z[1, i], z[2, i], z[3, i]
+            a4, a5, a6, a7 = z[4, i], z[5, i], z[6, i], z[7, i]
+            a6 += a7
+            a5 += a6
+            a4 += a5
+            a3 += a4
+            a2 += a3
+            a1 += a2
+            a0 += a1
+            a6 += a7
+            a5 += a6
+            a4 += a5
+            a3 += a4
+            a2 += a3
+            a1 += a2
+            a6 += a7
+            a5 += a6
+            a4 += a5
+            a3 += a4
+            a2 += a3
+            a6 += a7
+            a5 += a6
+            a4 += a5
+            a3 += a4
+            a6 += a7
+            a5 += a6
+            a4 += a5
+            a6 += a7
+            a5 += a6
+            a6 += a7
+            z[0, i], z[1, i], z[2, i], z[3, i] = a0, a1, a2, a3
+            z[4, i], z[5, i], z[6, i] = a4, a5, a6
+        return
     for k in range(last):
         for j in range(last - 1, k - 1, -1):
             for i in range(size):
