@@ -138,6 +138,7 @@ class CompiledForm:
         self.sites = np.zeros((bodies.n_sites, 3))
         self.figures = np.zeros(6)
         self.splitting = SplittingBuffers(n)
+        self._predicted: NDArray[np.float64] | None = None  # the Adams prediction, reused from step to step
 
     # -- forces ----------------------------------------------------------------------------------
 
@@ -233,11 +234,15 @@ class CompiledForm:
     def adams_step(
         self, history: NDArray, corrector: NDArray, timestep: float, iterations: int
     ) -> NDArray[np.float64]:
-        """P(EC)^m of the Adams scheme on the Nordsieck ``history`` of y (either form); returns the corrected one."""
+        """P(EC)^m of the Adams scheme on the Nordsieck ``history`` of y (either form), corrected in place."""
         k = self._k
-        predicted = np.empty_like(history)
+        if self._predicted is None or self._predicted.shape != history.shape:
+            self._predicted = np.empty_like(history)
+        predicted = self._predicted
         k.adams_predict_sites(history, predicted, self.coordinates, self.site_start, self.sites)
-        corrected = np.empty_like(history)
+        # The corrected history replaces the old one in place: once predicted, the old one is not needed
+        # (and a failed step discards the scheme, see AxisDynamics.step).
+        corrected = history
         derivative = np.empty(history.shape[1])
         for iteration in range(iterations):
             state = corrected[0] if iteration else predicted[0]
