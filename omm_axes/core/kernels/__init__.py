@@ -262,32 +262,59 @@ class CompiledForm:
 
     # -- the splitting scheme --------------------------------------------------------------------------
 
+    def splitting_begin(self, y: NDArray, row: NDArray) -> SplittingBuffers:
+        """Fill :attr:`splitting` from the corrected y and the scheme's history row (F_R, L, F_k, 0); returns it."""
+        s = self.splitting
+        self._k.splitting_state(
+            y, row, self.masses, self.n_axes, s.centers, s.momenta, s.axes, s.angular, s.center_forces, s.axis_forces
+        )
+        return s
+
+    def splitting_kick(self, duration: float) -> None:
+        """The flow of the potential for ``duration`` (ps) at fixed (R, U): P and L_k from the stored forces."""
+        s = self.splitting
+        self._k.kick(s.momenta, s.angular, s.axes, s.center_forces, s.axis_forces, self.n_axes, duration)
+
+    def splitting_flow(self, duration: float, sequence: NDArray) -> None:
+        """The free flow for ``duration`` (ps): translation and the rotor flows of ``sequence`` (axis, fraction)."""
+        s = self.splitting
+        self._k.rotor_translation_flow(
+            s.centers, s.momenta, s.axes, s.angular, self.masses, self.inertia, self.lambdas, self.n_axes, sequence,
+            duration,
+        )  # fmt: skip
+
+    def splitting_forces(self) -> None:
+        """The generalized forces at the buffers' (R, U): sites, one force evaluation, (3.8)."""
+        s, k = self.splitting, self._k
+        k.site_positions(
+            s.centers.reshape(-1), 0, s.axes.reshape(-1), 0, self.coordinates, self.site_start, self.sites
+        )
+        k.generalized_forces(self.site_forces(), self.coordinates, self.site_start, s.center_forces, s.axis_forces)
+
+    def splitting_end(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(raw y, new history row) from the buffers: y = (R, P / m, U, omega x u_k), row = (F_R, L, F_k, 0)."""
+        s = self.splitting
+        raw = np.empty(24 * self.n_bodies)
+        new_row = np.empty(24 * self.n_bodies)
+        self._k.splitting_output(
+            s.centers, s.momenta, s.axes, s.angular, s.center_forces, s.axis_forces, self.masses, self.inertia,
+            self.n_axes, raw, new_row,
+        )  # fmt: skip
+        return raw, new_row
+
     def splitting_step(
         self, y: NDArray, row: NDArray, timestep: float, sequence: NDArray
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """K(h/2) D(h) K(h/2) from the corrected y and the history row; returns (raw y, new row).
 
-        Each stage is one kernel call on :attr:`splitting` (a :class:`SplittingBuffers`).
+        Each stage is one compiled pass on :attr:`splitting` (a :class:`SplittingBuffers`); a scheme
+        with more stages (a thermostat's momentum update between the kicks) composes the same calls
+        with its own NumPy update of ``splitting.momenta`` and ``splitting.angular`` in between.
         """
-        k, s = self._k, self.splitting
-        k.splitting_state(
-            y, row, self.masses, self.n_axes, s.centers, s.momenta, s.axes, s.angular, s.center_forces, s.axis_forces
-        )
         half = 0.5 * timestep
-        k.kick(s.momenta, s.angular, s.axes, s.center_forces, s.axis_forces, self.n_axes, half)
-        k.rotor_translation_flow(
-            s.centers, s.momenta, s.axes, s.angular, self.masses, self.inertia, self.lambdas, self.n_axes, sequence,
-            timestep,
-        )  # fmt: skip
-        k.site_positions(
-            s.centers.reshape(-1), 0, s.axes.reshape(-1), 0, self.coordinates, self.site_start, self.sites
-        )
-        k.generalized_forces(self.site_forces(), self.coordinates, self.site_start, s.center_forces, s.axis_forces)
-        k.kick(s.momenta, s.angular, s.axes, s.center_forces, s.axis_forces, self.n_axes, half)
-        raw = np.empty(24 * self.n_bodies)
-        new_row = np.empty(24 * self.n_bodies)
-        k.splitting_output(
-            s.centers, s.momenta, s.axes, s.angular, s.center_forces, s.axis_forces, self.masses, self.inertia,
-            self.n_axes, raw, new_row,
-        )  # fmt: skip
-        return raw, new_row
+        self.splitting_begin(y, row)
+        self.splitting_kick(half)
+        self.splitting_flow(timestep, sequence)
+        self.splitting_forces()
+        self.splitting_kick(half)
+        return self.splitting_end()
