@@ -94,7 +94,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     bench = commands.add_parser("bench", help="steps/s of this integrator beside OpenMM's, interleaved, in one run")
     bench.add_argument("--molecules", type=_positive_int, nargs="+", default=[16, 250, 2000, 8192])
-    bench.add_argument("--contenders", nargs="+", default=["force", "verlet", "paper", "rk5", "rk4", "numpy"])
+    bench.add_argument(
+        "--contenders",
+        nargs="+",
+        default=["force", "verlet", "paper", "paper_numpy", "splitting", "splitting_numpy", "rk4", "numpy"],
+        help="force, verlet, numpy, or a scheme (paper, splitting, rk5, rk4) with _numpy for the NumPy path "
+        "and @K for calls of step(K)",
+    )
     bench.add_argument("--platform", default="CPU", help="OpenMM platform (default CPU)")
     bench.add_argument("--repetitions", type=_positive_int, default=3)
     bench.add_argument("--seconds", type=float, default=2.0, help="timed duration of each measurement")
