@@ -456,8 +456,16 @@ class GearPredictorCorrector(PredictorCorrector):
         """Take the corrected state ``y`` of the step just advanced into the history."""
         if self._pending is not None:
             layout = self._layout(y.size)
-            self._pending[0] = layout.gather(y, layout.positions)
-            self._pending[1] = self.timestep * layout.gather(y, layout.velocities)
+            # Block by block into the rows, without the temporaries of gather (the same values).
+            for row, blocks in ((self._pending[0], layout.positions), (self._pending[1], layout.velocities)):
+                offset = 0
+                for start, stop in blocks:
+                    target = row[offset : offset + stop - start]
+                    if blocks is layout.positions:
+                        target[...] = y[start:stop]
+                    else:
+                        np.multiply(y[start:stop], self.timestep, out=target)
+                    offset += stop - start
             self._nordsieck, self._pending = self._pending, None
         self._steps_taken += 1
 
