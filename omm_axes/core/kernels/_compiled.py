@@ -358,7 +358,7 @@ def hamiltonian_derivative(y, site_forces, coordinates, site_start, masses, lamb
 
 @_jit
 def adams_predict_sites(z, predicted, coordinates, site_start, sites):
-    """predicted = P z (the Adams prediction of the whole state history) and the sites at it (Hamiltonian layout)."""
+    """predicted = P z (the Adams prediction of the whole state history) and the sites at its state row."""
     n = site_start.size - 1
     rows, size = z.shape
     for j in range(rows):
@@ -370,7 +370,7 @@ def adams_predict_sites(z, predicted, coordinates, site_start, sites):
 
 @_jit
 def adams_correct(predicted, corrector, h, derivative, corrected, coordinates, site_start, sites):
-    """corrected = predicted + l (h f - predicted_1), and the sites at its state row (Hamiltonian layout)."""
+    """corrected = predicted + l (h f - predicted_1), and the sites at its state row (either form: R, U at 0, 6n)."""
     n = site_start.size - 1
     rows, size = predicted.shape
     residuals = np.empty(size)
