@@ -26,6 +26,13 @@ def compare(commands) -> None:
     parser = commands.add_parser("compare", help="side by side with OpenMM's constrained Verlet")
     parser.add_argument("--quick", action="store_true", help="16 molecules, three timesteps, short runs")
     parser.add_argument("--output", type=Path, default=Path("."), help="folder for compare.json and figures")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        help="worker processes of the timestep scans (default 1; 0, the default of --quick: none)",
+    )
+    parser.add_argument("--scheduler", metavar="ADDRESS", help="a running dask scheduler for the timestep scans")
+    parser.add_argument("--sweep-folder", type=Path, help="keep the scans' sweeps here (rerunning resumes them)")
     parser.set_defaults(handler=_run_compare)
 
 
@@ -48,7 +55,7 @@ def _run_compare(args: argparse.Namespace) -> int:
     from omm_axes_validation import compare as part
 
     make_output_folder(args.output)
-    return part.write(args.output, quick=args.quick)
+    return part.write(args.output, args.quick, args.workers, args.scheduler, args.sweep_folder)
 
 
 def _run_validate(args: argparse.Namespace) -> int:

@@ -101,6 +101,9 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--output", type=Path, default=Path("."), help="folder for bench.json and bench.png")
     run.set_defaults(handler=_run)
     bench.set_defaults(handler=_bench)
+    from omm_axes.app.sweep import add_command as add_sweep
+
+    add_sweep(commands)
     for entry in entry_points(group=COMMAND_GROUP):
         entry.load()(commands)
     return parser
