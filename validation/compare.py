@@ -139,7 +139,7 @@ def timestep_scan(
         result = run_sweep(
             spec,
             Path(folder) / label,
-            workers=sweep.get("workers", 1),
+            workers=None if sweep.get("scheduler") else sweep.get("workers", 1),
             scheduler=sweep.get("scheduler"),
             plots=False,
         )
@@ -271,6 +271,10 @@ def compare(
     default of ``quick``, whose runs are too short to be worth a cluster), or on the dask scheduler at
     ``scheduler``; ``folder`` keeps their folders (rerunning resumes them).
     """
+    if workers is not None and scheduler is not None:
+        raise ValueError(
+            "--workers sizes a local cluster; with --scheduler the cluster's workers run the scans: drop one"
+        )
     if workers is None:
         workers = 0 if quick else 1
     with contextlib.ExitStack() as stack:

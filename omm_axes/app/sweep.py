@@ -27,8 +27,8 @@ from the description is refused rather than mixed into the table.
 
 Workers do not compete for cores: a local cluster has ``threads_per_worker=1`` and every task sets
 OpenMM's CPU platform to one thread (``Threads=1``; dask already limits BLAS and OpenMP to one
-thread in its worker processes). With ``--scheduler`` the workers write into OUTPUT themselves,
-so it must lie on a file system that they share with this machine.
+thread in its worker processes). With ``--scheduler`` the workers (with omm_axes installed) write
+into OUTPUT themselves, so it must lie on a file system that they share with this machine.
 """
 
 from __future__ import annotations
@@ -175,6 +175,16 @@ class SweepTask:
         return self.settings.steps * _COST_PER_STEP.get(self.settings.integrator, 1.0) * self.molecules
 
 
+def _without_none_markers(settings: dict[str, Any]) -> dict[str, Any]:
+    """TOML has no null: ``switch_distance = 0`` means no switching, ``correction = "none"`` no correction."""
+    settings = dict(settings)
+    if isinstance(settings.get("switch_distance"), int | float) and settings["switch_distance"] <= 0:
+        settings["switch_distance"] = None
+    if settings.get("correction") in ("none", False):
+        settings["correction"] = None
+    return settings
+
+
 def _cells(molecules: int) -> int:
     cells = max(1, round((molecules / 2) ** (1 / 3)))
     if 2 * cells**3 != molecules:
@@ -288,10 +298,10 @@ class SweepSpec:
                             "platform": self.platform,
                         }
                         key = f"{choice.name}-n{molecules}-dt{dt:g}fs-seed{seed}"
-                        run = PropaneRun(**settings)
+                        run = PropaneRun(**_without_none_markers(settings))
                         try:
                             run.validate()
-                        except ValueError as error:
+                        except (TypeError, ValueError) as error:
                             raise ValueError(f"task {key}: {error}") from None
                         tasks.append(SweepTask(key, choice.name, molecules, float(dt), seed, run, self.run_files))
         return tasks
@@ -649,7 +659,12 @@ def _client(workers: int | None, scheduler: str | None) -> Iterator[tuple[Any, i
         address = scheduler if scheduler is not None else stack.enter_context(local_cluster(workers))
         client = stack.enter_context(distributed.Client(address, timeout="30s"))
         if not client.nthreads():
-            client.wait_for_workers(1, timeout=60)
+            try:
+                client.wait_for_workers(1, timeout=60)
+            except TimeoutError:
+                raise ValueError(
+                    f"--scheduler {address}: no worker joined within 60 s; start some (dask worker {address})"
+                ) from None
         yield client, len(client.nthreads()), "local" if scheduler is None else scheduler
 
 
@@ -662,13 +677,13 @@ def _run_tasks(
 ) -> tuple[int, str]:
     """Run ``missing``, calling ``report`` as each ends; returns (workers, scheduler)."""
     order = sorted(missing, key=lambda task: -task.estimated_cost())  # longest first: the last ones end together
+    if not order:
+        return 0, "nothing left to run"
     if workers == 0 and scheduler is None:
         for task in order:
             report(task, run_task(task, tasks_folder))
         return 0, "this process"
     with _client(workers, scheduler) as (client, count, where):
-        if not order:
-            return count, where
         distributed = _distributed()
         futures = {}
         for rank, task in enumerate(order):
@@ -736,6 +751,10 @@ def run_sweep(
     output = Path(output).absolute()
     if workers is not None and workers < 0:
         raise ValueError(f"--workers must be 0 or more, got {workers}")
+    if workers is not None and scheduler is not None:
+        raise ValueError(
+            "--workers sizes a local cluster; with --scheduler the cluster's workers run the tasks: drop one"
+        )
     tasks = spec.tasks()
     _prepare(output)
     tasks_folder = output / "tasks"
@@ -952,7 +971,7 @@ def _sweep_command(args) -> int:
                 f"{row['task']:<36} {row['rel_energy_range']:17.3e} {row['max_constraint_error']:20.3e} "
                 f"{row['steps_per_s']:9.0f}"
             )
-    where = "in this process" if result.workers == 0 else f"on {result.workers} workers ({result.scheduler})"
+    where = f"on {result.workers} workers ({result.scheduler})" if result.workers else f"({result.scheduler})"
     print(
         f"{len(result.rows)} tasks, {len(result.failed)} failed; ran {len(result.ran)} {where} in "
         f"{result.wall_s:.1f} s, {len(result.reused)} done before; wrote {result.folder}/: {', '.join(result.files)}"

@@ -18,6 +18,7 @@ from omm_axes.app.sweep import (
     IntegratorChoice,
     SweepSpec,
     load_spec,
+    local_cluster,
     run_sweep,
     table_differences,
 )
@@ -67,10 +68,11 @@ def test_two_workers_record_the_failures_and_an_interrupted_sweep_resumes_with_t
     (tasks / "verlet-n16-dt30fs-seed0.partial-killed").mkdir()
     (tasks / "verlet-n16-dt30fs-seed0.partial-killed" / LOCK_FILE).write_text("{}")
     stamps = {name: (tasks / name / RESULT_FILE).stat().st_mtime_ns for name in done}
-    assert main(["sweep", "--resume", "--workers", "2", "--output", str(tmp_path / "out")]) == 0
+    with local_cluster(2) as address:  # resumed on a running cluster, as with a remote one
+        assert main(["sweep", "--resume", "--scheduler", address, "--output", str(tmp_path / "out")]) == 0
 
     result = json.loads((tmp_path / "out" / "sweep.json").read_text())
-    assert (result["workers"], result["scheduler"], result["tasks"], result["failed"]) == (2, "local", 12, 6)
+    assert (result["workers"], result["scheduler"], result["tasks"], result["failed"]) == (2, address, 12, 6)
     assert sorted(result["reused"]) == done
     assert sorted(result["ran"]) == sorted(set(_rows(serial / "out")) - set(done))
     assert {name: (tasks / name / RESULT_FILE).stat().st_mtime_ns for name in done} == stamps  # not run again
@@ -135,6 +137,7 @@ def test_descriptions_are_checked_before_anything_runs(tmp_path, capsys):
         (["--integrators", "rk7"], "unknown integrator 'rk7'"),
         (["--platform", "Metal"], "unknown platform 'Metal'"),
         (["--timesteps", "-1"], "--timestep must be positive"),
+        (["--workers", "2", "--scheduler", "tcp://127.0.0.1:9"], "--workers sizes a local cluster"),
     ]
     for arguments, message in cases:
         assert main(["sweep", *arguments, "--output", str(tmp_path / "out")]) == 2
@@ -152,10 +155,14 @@ def test_descriptions_are_checked_before_anything_runs(tmp_path, capsys):
 def test_a_description_in_json_with_time_and_variants():
     spec = SweepSpec.from_mapping(
         {
-            "integrators": ["rk4", {"name": "verlet-loose", "integrator": "verlet", "constraint_tolerance": 1e-5}],
+            "integrators": [
+                {"name": "rk4-uncorrected", "integrator": "rk4", "correction": "none"},  # TOML has no null
+                {"name": "verlet-loose", "integrator": "verlet", "constraint_tolerance": 1e-5},
+            ],
             "timesteps_fs": [0.5, 2.0],
             "molecules": [16, 54],
             "time_ps": 0.1,
+            "settings": {"switch_distance": 0},  # no switching
         }
     )
     tasks = spec.tasks()
@@ -164,6 +171,8 @@ def test_a_description_in_json_with_time_and_variants():
     assert {task.settings.constraint_tolerance for task in loose} == {1e-5}
     assert {(task.molecules, task.settings.cells) for task in tasks} == {(16, 2), (54, 3)}
     assert {task.dt_fs: task.settings.steps for task in tasks} == {0.5: 200, 2.0: 50}  # equal simulated time
+    assert {task.settings.switch_distance for task in tasks} == {None}
+    assert {task.settings.correction for task in tasks if task.integrator == "rk4-uncorrected"} == {None}
     assert SweepSpec.from_mapping(json.loads(json.dumps(spec.to_json()))) == spec
     assert spec.integrators[1] == IntegratorChoice.parse(spec.to_json()["integrators"][1])
 
