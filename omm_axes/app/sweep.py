@@ -640,15 +640,33 @@ def local_cluster(workers: int | None = None) -> Iterator[str]:
     import logging
 
     distributed = _distributed()
-    with distributed.LocalCluster(
-        n_workers=workers or default_workers(),
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=None,
-        silence_logs=logging.ERROR,
-        env={"OPENMM_CPU_THREADS": "1"},
-    ) as cluster:
+    with _interrupts_ignored():  # the worker processes inherit it: a Ctrl-C stops the sweep, which closes them
+        cluster = distributed.LocalCluster(
+            n_workers=workers or default_workers(),
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+            env={"OPENMM_CPU_THREADS": "1"},
+        )
+    with cluster:
         yield cluster.scheduler_address
+
+
+@contextlib.contextmanager
+def _interrupts_ignored() -> Iterator[None]:
+    """SIGINT ignored meanwhile (in the main thread only; elsewhere nothing changes)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 @contextlib.contextmanager
@@ -678,7 +696,7 @@ def _run_tasks(
     """Run ``missing``, calling ``report`` as each ends; returns (workers, scheduler)."""
     order = sorted(missing, key=lambda task: -task.estimated_cost())  # longest first: the last ones end together
     if not order:
-        return 0, "nothing left to run"
+        return 0, "nothing: every task was done"
     if workers == 0 and scheduler is None:
         for task in order:
             report(task, run_task(task, tasks_folder))
@@ -784,7 +802,7 @@ def run_sweep(
             left = len(tasks) - len(rows)
             raise KeyboardInterrupt(
                 f"{len(rows)} of {len(tasks)} tasks are done in {output}; rerun the sweep into it "
-                f"(or omm-axes sweep --resume {output}) to run the {left} left"
+                f"(or omm-axes sweep --resume --output {output}) to run the {left} left"
             ) from None
         result = SweepResult(
             spec, output, [rows[task.key] for task in tasks], ran, reused, time.perf_counter() - start, count, where
@@ -971,7 +989,9 @@ def _sweep_command(args) -> int:
                 f"{row['task']:<36} {row['rel_energy_range']:17.3e} {row['max_constraint_error']:20.3e} "
                 f"{row['steps_per_s']:9.0f}"
             )
-    where = f"on {result.workers} workers ({result.scheduler})" if result.workers else f"({result.scheduler})"
+    where = f"on {result.workers} workers ({result.scheduler})" if result.workers else f"in {result.scheduler}"
+    if not result.ran:
+        where = "(nothing left to run)"
     print(
         f"{len(result.rows)} tasks, {len(result.failed)} failed; ran {len(result.ran)} {where} in "
         f"{result.wall_s:.1f} s, {len(result.reused)} done before; wrote {result.folder}/: {', '.join(result.files)}"
