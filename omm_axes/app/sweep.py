@@ -241,6 +241,8 @@ class SweepSpec:
                 raise ValueError(f"{name}: a sweep needs at least one value")
         if (self.steps is None) == (self.time_ps is None):
             raise ValueError("give either steps (every run) or time_ps (simulated time of every run), not both")
+        if self.steps is not None and (not isinstance(self.steps, int) or isinstance(self.steps, bool)):
+            raise ValueError(f"steps must be a whole number, got {self.steps!r}")
         if self.steps is not None and self.steps < 1:
             raise ValueError(f"steps must be at least 1, got {self.steps}")
         if self.time_ps is not None and not self.time_ps > 0:
@@ -304,6 +306,13 @@ class SweepSpec:
                         except (TypeError, ValueError) as error:
                             raise ValueError(f"task {key}: {error}") from None
                         tasks.append(SweepTask(key, choice.name, molecules, float(dt), seed, run, self.run_files))
+        keys = [task.key for task in tasks]
+        repeated = sorted({key for key in keys if keys.count(key) > 1})
+        if repeated:
+            raise ValueError(
+                f"task {repeated[0]} comes twice (a timestep, molecule count or seed given twice, or timesteps "
+                "alike to 6 digits); give each once"
+            )
         return tasks
 
     def to_json(self) -> dict[str, Any]:
@@ -611,7 +620,8 @@ def _sweep_lock(folder: Path) -> Iterator[None]:
 def _prepare(output: Path) -> None:
     if output.exists() and not output.is_dir():
         raise ValueError(f"output {output} is a file, not a folder; choose another --output")
-    if output.is_dir() and any(output.iterdir()) and not (output / SPEC_FILE).is_file():
+    ours = {"tasks", SWEEP_LOCK, SPEC_FILE + ".tmp"}  # what a sweep stopped before writing its description left
+    if output.is_dir() and not (output / SPEC_FILE).is_file() and {p.name for p in output.iterdir()} - ours:
         raise ValueError(
             f"output folder {output} exists and holds no sweep ({SPEC_FILE}); choose another --output or empty it"
         )

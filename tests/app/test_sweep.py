@@ -138,6 +138,7 @@ def test_descriptions_are_checked_before_anything_runs(tmp_path, capsys):
         (["--platform", "Metal"], "unknown platform 'Metal'"),
         (["--timesteps", "-1"], "--timestep must be positive"),
         (["--workers", "2", "--scheduler", "tcp://127.0.0.1:9"], "--workers sizes a local cluster"),
+        (["--timesteps", "2.1", "2.1"], "task paper-n16-dt2.1fs-seed0 comes twice"),
     ]
     for arguments, message in cases:
         assert main(["sweep", *arguments, "--output", str(tmp_path / "out")]) == 2
