@@ -40,10 +40,10 @@ report_interval = 10
 
 @pytest.fixture(scope="module")
 def serial(tmp_path_factory):
-    """The sweep of DESCRIPTION run by the command line in this process, one task after another."""
+    """The sweep of DESCRIPTION run in this process, one task after another."""
     folder = tmp_path_factory.mktemp("sweep")
     (folder / "sweep.toml").write_text(DESCRIPTION)
-    assert main(["sweep", str(folder / "sweep.toml"), "--workers", "0", "--output", str(folder / "out")]) == 0
+    run_sweep(load_spec(folder / "sweep.toml"), folder / "out", workers=0, plots=False)
     return folder
 
 
@@ -122,7 +122,7 @@ def test_a_task_measures_what_the_run_measures(serial):
 def test_rerunning_into_a_folder_runs_nothing_and_refuses_other_settings(serial, capsys):
     out = serial / "out"
     spec = load_spec(serial / "sweep.toml")
-    again = run_sweep(spec, out, workers=0)
+    again = run_sweep(spec, out, workers=0, plots=False)
     assert again.ran == [] and len(again.reused) == 12
     assert table_differences(again.rows, list(_rows(out).values())) == []
     assert main(["sweep", str(serial / "sweep.toml"), "--steps", "50", "--output", str(out)]) == 2
