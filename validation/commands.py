@@ -14,7 +14,7 @@ from pathlib import Path
 
 from omm_axes.app.cli import make_output_folder
 
-__all__ = ["compare", "paper", "stability", "validate"]
+__all__ = ["compare", "paper", "stability", "validate", "validate_water"]
 
 
 def paper(commands) -> None:
@@ -66,6 +66,19 @@ def validate(commands) -> None:
         options=("reuse",),
     )
     parser.add_argument("--reuse", action="store_true", help="reuse parts already in the output folder")
+
+
+def validate_water(commands) -> None:
+    parser = _part(
+        commands,
+        "water",
+        "rigid water of every openmm.app model: largest stable steps, energy, O-O RDF",
+        "30 molecules, two rungs of 40 steps",
+        "water.json and water.md",
+        command="validate-water",
+        options=("models",),
+    )
+    parser.add_argument("--models", nargs="+", help="water models (default: all that OpenMM ships)")
 
 
 def _part(
