@@ -28,13 +28,21 @@ def paper(commands) -> None:
 
 
 def compare(commands) -> None:
-    _part(
+    parser = _part(
         commands,
         "compare",
         "side by side with OpenMM's constrained Verlet",
         "16 molecules, three timesteps, short runs",
         "compare.json and figures",
+        options=("workers", "scheduler", "sweep_folder"),
     )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        help="worker processes of the timestep scans (default 1; 0, the default of --quick: none)",
+    )
+    parser.add_argument("--scheduler", metavar="ADDRESS", help="a running dask scheduler for the timestep scans")
+    parser.add_argument("--sweep-folder", type=Path, help="keep the scans' sweeps here (rerunning resumes them)")
 
 
 def stability(commands) -> None:

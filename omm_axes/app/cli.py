@@ -136,6 +136,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     run.set_defaults(handler=_run)
     bench.set_defaults(handler=_bench)
+    from omm_axes.app.sweep import add_command as add_sweep
+
+    add_sweep(commands)
     for entry in entry_points(group=COMMAND_GROUP):
         entry.load()(commands)
     return parser
