@@ -61,6 +61,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from fractions import Fraction
 from math import factorial
+from typing import Any
 
 import numpy as np
 from numpy.polynomial import polynomial as poly
@@ -207,6 +208,15 @@ class PredictorCorrector:
 
     name = "paper"
     variant: str = ""
+    #: Whether the step may run the form's compiled kernels (``compiled``): Gear's and Adams' steps
+    #: declare True; any other subclass gets False unless it declares its own value, so that a
+    #: changed step is never replaced by the compiled one of its parent.
+    compiled_kernels = False
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.compiled_kernels = bool(cls.__dict__.get("compiled_kernels", False))
+
     history_vectors: HistoryVectors = "state"
     default_corrector_iterations = 1
     _least_start_steps = 0  # the least start_steps is order + this
@@ -220,6 +230,7 @@ class PredictorCorrector:
         corrector_iterations: int | None = None,
         start_tableau: ButcherTableau = RK5,
         layout: SecondOrderLayout | None = None,
+        compiled: Any = None,
     ):
         start_steps, order, corrector_iterations = self._checked(start_steps, order, corrector_iterations)
         self.timestep = float(timestep)
@@ -229,6 +240,8 @@ class PredictorCorrector:
         self.corrector_iterations = corrector_iterations
         self.start_tableau = start_tableau
         self.layout = layout  # used by second-order variants
+        # The form's compiled kernels (omm_axes.core.kernels.CompiledForm), or None for the NumPy steps.
+        self.compiled = compiled
         self._layout_checked = False
         self._l = self._corrector_vector()
         self._start_derivatives: list[NDArray] = []
@@ -394,6 +407,7 @@ class GearPredictorCorrector(PredictorCorrector):
 
     variant = "gear"
     history_vectors = "positions"
+    compiled_kernels = True
     _least_start_steps = -2
 
     def _corrector_vector(self) -> NDArray[np.float64]:
@@ -453,6 +467,11 @@ class GearPredictorCorrector(PredictorCorrector):
             raise RuntimeError("advance() again before accept(): the history is updated in place; make a new scheme")
         layout, h = self._layout(y.size), self.timestep
         z = self._history()  # updated in place: predicted, then corrected
+        if self.compiled is not None and self.compiled_kernels and self.corrector_iterations == 1:
+            # The same PEC step, prediction and correction each one compiled pass over the bodies.
+            raw = self.compiled.gear_step(z, self._l, h)
+            self._pending = z
+            return raw
         predict_in_place(z)
         predicted = z.copy() if self.corrector_iterations > 1 else z
         for iteration in range(self.corrector_iterations):
@@ -471,8 +490,16 @@ class GearPredictorCorrector(PredictorCorrector):
         """Take the corrected state ``y`` of the step just advanced into the history."""
         if self._pending is not None:
             layout = self._layout(y.size)
-            self._pending[0] = layout.gather(y, layout.positions)
-            self._pending[1] = self.timestep * layout.gather(y, layout.velocities)
+            # Block by block into the rows, without the temporaries of gather (the same values).
+            for row, blocks in ((self._pending[0], layout.positions), (self._pending[1], layout.velocities)):
+                offset = 0
+                for start, stop in blocks:
+                    target = row[offset : offset + stop - start]
+                    if blocks is layout.positions:
+                        target[...] = y[start:stop]
+                    else:
+                        np.multiply(y[start:stop], self.timestep, out=target)
+                    offset += stop - start
             self._nordsieck, self._pending = self._pending, None
         self._steps_taken += 1
 
@@ -488,6 +515,7 @@ class AdamsPredictorCorrector(PredictorCorrector):
 
     variant = "adams"
     default_corrector_iterations = 2
+    compiled_kernels = True
     _least_start_steps = -1
 
     def _corrector_vector(self) -> NDArray[np.float64]:
@@ -516,6 +544,10 @@ class AdamsPredictorCorrector(PredictorCorrector):
         self._began(nordsieck)
 
     def _step(self, derivative: Derivative, y: NDArray) -> NDArray:
+        if self.compiled is not None and self.compiled_kernels:
+            corrected = self.compiled.adams_step(self._history(), self._l, self.timestep, self.corrector_iterations)
+            self._pending = corrected
+            return corrected[0].copy()
         predicted = self._history().copy()
         predict_in_place(predicted)
         corrected = predicted
