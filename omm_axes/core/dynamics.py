@@ -383,6 +383,9 @@ class AxisDynamics:
                 # Overflow on the way to a blow-up is reported once, as IntegrationError, not as warnings.
                 with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
                     try:
+                        begin_step = getattr(self._method, "begin_step", None)
+                        if begin_step is not None:  # a stochastic scheme keys its draws by the step number
+                            begin_step(self.step_count)
                         raw = self._method.advance(self.form.derivative, self._y)
                     except FloatingPointError as error:
                         raise self._diverged(h, f"{error}") from error

@@ -2,7 +2,8 @@
 
 :data:`METHODS` maps a name to a factory: ``paper`` (RK5 start, then the seventh-order Gear or
 Adams predictor-corrector, :mod:`~omm_axes.core.schemes.predictor_corrector`), ``splitting`` (the
-symplectic scheme of :mod:`~omm_axes.core.splitting`), ``rk5`` and ``rk4``
+symplectic scheme of :mod:`~omm_axes.core.splitting`; with the option ``thermostat`` its
+Langevin or stochastic-velocity-rescaling form of :mod:`~omm_axes.core.thermostats`), ``rk5`` and ``rk4``
 (:mod:`~omm_axes.core.schemes.runge_kutta`). Every scheme satisfies the :class:`Scheme` protocol
 (:mod:`~omm_axes.core.schemes.protocol`); the derivation of the predictor-correctors is in their
 module's docstring.
@@ -27,6 +28,8 @@ from omm_axes.core.schemes.predictor_corrector import (
 from omm_axes.core.schemes.protocol import Derivative, Scheme
 from omm_axes.core.schemes.runge_kutta import RK4, RK5, ButcherTableau, RungeKutta
 from omm_axes.core.schemes.splitting import SplittingScheme, SplittingSystem
+from omm_axes.core.schemes.thermostatted import ThermostattedSplittingScheme
+from omm_axes.core.thermostats import Thermostat
 
 __all__ = [
     "GEAR_SECOND_ORDER",
@@ -45,6 +48,7 @@ __all__ = [
     "SecondOrderLayout",
     "SplittingScheme",
     "SplittingSystem",
+    "ThermostattedSplittingScheme",
     "adams_nordsieck_vector",
     "history_layout",
     "make_method",
@@ -123,20 +127,32 @@ class _PaperMethod:
 
 
 class _SplittingMethod:
-    """The splitting scheme: it takes the form (bodies, generalized forces), ignores the paper scheme's options."""
+    """The splitting scheme: it takes the form (bodies, generalized forces) and an optional ``thermostat``,
+    ignores the paper scheme's options."""
 
-    def __call__(self, timestep: float, system: SplittingSystem | None = None, **options: Any) -> SplittingScheme:
+    def __call__(
+        self,
+        timestep: float,
+        system: SplittingSystem | None = None,
+        thermostat: Thermostat | None = None,
+        **options: Any,
+    ) -> SplittingScheme:
         unknown = set(options) - {"start_timestep", "start_steps"}
         if unknown:
-            raise TypeError(f"the splitting scheme takes no options, got {', '.join(sorted(unknown))}")
+            raise TypeError(f"the splitting scheme takes only a thermostat, got {', '.join(sorted(unknown))}")
         if system is None:
             raise ValueError("the splitting scheme integrates a form's bodies: build it with system=<Lagrangian form>")
+        if thermostat is not None:
+            return ThermostattedSplittingScheme(timestep, system, thermostat)
         return SplittingScheme(timestep, system)
 
     def history_layout(self, timestep: float, **options: Any) -> HistoryLayout:
-        unknown = set(options) - {"start_timestep", "start_steps", "system"}
+        unknown = set(options) - {"start_timestep", "start_steps", "system", "thermostat"}
         if unknown:
-            raise TypeError(f"the splitting scheme takes no options, got {', '.join(sorted(unknown))}")
+            raise TypeError(f"the splitting scheme takes only a thermostat, got {', '.join(sorted(unknown))}")
+        thermostat = options.get("thermostat")
+        if thermostat is not None and not callable(getattr(thermostat, "apply", None)):
+            raise TypeError(f"thermostat must have an apply(...) method like LangevinThermostat, got {thermostat!r}")
         return SplittingScheme.layout_for()
 
     def system_arguments(self, system: Any, **_: Any) -> dict[str, Any]:
