@@ -20,14 +20,20 @@ def __getattr__(name: str):
         from omm_axes.openmm.integrator import AxisIntegrator
 
         return AxisIntegrator
+    if name in ("AxisLangevinIntegrator", "AxisCSVRIntegrator"):
+        from omm_axes.openmm import thermostats
+
+        return getattr(thermostats, name)
     raise AttributeError(f"module 'omm_axes' has no attribute {name!r}")
 
 
 __all__ = [
     "FORMS",
     "METHODS",
+    "AxisCSVRIntegrator",
     "AxisDynamics",
     "AxisIntegrator",
+    "AxisLangevinIntegrator",
     "BodyKind",
     "CallableForces",
     "ForceBackend",

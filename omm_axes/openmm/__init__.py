@@ -6,5 +6,13 @@ Importing this subpackage imports OpenMM; the core (:mod:`omm_axes.core`) never 
 from omm_axes.core.dynamics import IntegrationError
 from omm_axes.openmm.integrator import AxisIntegrationError, AxisIntegrator
 from omm_axes.openmm.state import load_state
+from omm_axes.openmm.thermostats import AxisCSVRIntegrator, AxisLangevinIntegrator
 
-__all__ = ["AxisIntegrationError", "AxisIntegrator", "IntegrationError", "load_state"]
+__all__ = [
+    "AxisCSVRIntegrator",
+    "AxisIntegrationError",
+    "AxisIntegrator",
+    "AxisLangevinIntegrator",
+    "IntegrationError",
+    "load_state",
+]

@@ -549,10 +549,28 @@ class AxisIntegrator(openmm.CustomIntegrator):
         return self._engine()[0].kinetic_energies()
 
     def diagnostics(self) -> dict[str, Any]:
-        """Constraint deviation (stored and before the correction), kinetic energy split, counters."""
+        """Constraint deviation (stored and before the correction), kinetic energy split, temperatures, counters.
+
+        ``kinetic_translational`` and ``kinetic_rotational`` (kJ/mol) split the kinetic energy;
+        ``temperature_translational`` and ``temperature_rotational`` (K) are 2 K / (n k_B) of each
+        part with its own count ``degrees_of_freedom_translational`` (3 per body, minus 3 with a
+        ``CMMotionRemover``) and ``degrees_of_freedom_rotational`` (3 per non-linear body, 2 per
+        linear one); ``temperature`` is that of the whole (:meth:`computeSystemTemperature`).
+        """
         self._synchronize(self._context())
-        dynamics, _ = self._engine()
+        dynamics, found = self._engine()
         result: dict[str, Any] = dict(dynamics.diagnostics())
-        result.update(dynamics.kinetic_energies())
+        kinetic = dynamics.kinetic_energies()
+        result.update(kinetic)
         result["temperature"] = self.computeSystemTemperature().value_in_unit(unit.kelvin)
+        n_bodies = dynamics.bodies.n_bodies
+        counts = {
+            "translational": 3 * n_bodies - found.removed_degrees_of_freedom,
+            "rotational": dynamics.bodies.degrees_of_freedom - 3 * n_bodies,
+        }
+        for part, dof in counts.items():
+            result[f"degrees_of_freedom_{part}"] = dof
+            result[f"temperature_{part}"] = (
+                2.0 * kinetic[f"kinetic_{part}"] / (dof * BOLTZMANN) if dof > 0 else float("nan")
+            )
         return result

@@ -139,7 +139,9 @@ class _SplittingMethod:
     ) -> SplittingScheme:
         unknown = set(options) - {"start_timestep", "start_steps"}
         if unknown:
-            raise TypeError(f"the splitting scheme takes no options but a thermostat, got {', '.join(sorted(unknown))}")
+            raise TypeError(
+                f"the splitting scheme takes no options but a thermostat, got {', '.join(sorted(unknown))}"
+            )
         if system is None:
             raise ValueError("the splitting scheme integrates a form's bodies: build it with system=<Lagrangian form>")
         if thermostat is not None:
@@ -149,7 +151,9 @@ class _SplittingMethod:
     def history_layout(self, timestep: float, **options: Any) -> HistoryLayout:
         unknown = set(options) - {"start_timestep", "start_steps", "system", "thermostat"}
         if unknown:
-            raise TypeError(f"the splitting scheme takes no options but a thermostat, got {', '.join(sorted(unknown))}")
+            raise TypeError(
+                f"the splitting scheme takes no options but a thermostat, got {', '.join(sorted(unknown))}"
+            )
         thermostat = options.get("thermostat")
         if thermostat is not None and not callable(getattr(thermostat, "apply", None)):
             raise TypeError(f"thermostat must have an apply(...) method like LangevinThermostat, got {thermostat!r}")

@@ -1,0 +1,255 @@
+"""Rigid-body thermostats for ``openmm.app.Simulation``: Langevin (BAOAB) and stochastic velocity rescaling.
+
+Both are :class:`~omm_axes.openmm.integrator.AxisIntegrator` with ``method="splitting"`` and
+the middle O step of :mod:`omm_axes.core.thermostats` (derivation there)::
+
+    integrator = omm_axes.AxisLangevinIntegrator(300*kelvin, 1/picosecond, 4*femtoseconds)
+    # was LangevinMiddleIntegrator(300*kelvin, 1/picosecond, 4*femtoseconds) with rigid constraints
+    integrator = omm_axes.AxisCSVRIntegrator(300*kelvin, 0.1*picoseconds, 4*femtoseconds)
+
+Parameters and seeds live in global variables of the CustomIntegrator, so that
+``saveCheckpoint``/``loadCheckpoint`` (and ``saveState``/``loadState``) carry them: the
+temperature, the frictions or relaxation time, and the seed in use. The random draws of a step
+are keyed by that seed and OpenMM's step count (NumPy's Philox, a counter-based generator),
+so a checkpoint continues bit-identically on Reference without any generator state. Seed 0
+(the default) picks a random seed when set, as OpenMM does; ``getRandomNumberSeed`` returns
+the seed as given, the one in use is kept in the integrator (and its checkpoints).
+``setTemperature`` and the other setters take effect at the next ``step``.
+
+The stochastic velocity rescaling counts the degrees of freedom as
+:attr:`AxisIntegrator.degrees_of_freedom` does (6 per non-linear body, 5 per linear, 3 per free
+particle, minus 3 with a ``CMMotionRemover``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import openmm
+import openmm.unit as unit
+
+from omm_axes.core.thermostats import CSVRThermostat, LangevinThermostat, choose_seed
+from omm_axes.openmm.integrator import AxisIntegrator
+from omm_axes.units import to_md
+
+__all__ = ["AxisCSVRIntegrator", "AxisLangevinIntegrator"]
+
+_SEED = "axes_random_seed"  # the seed in use (never 0)
+_TEMPERATURE = "axes_temperature"  # K
+
+
+def _rate(value: Any, name: str) -> float:
+    """A rate (1/ps) from a Quantity of inverse time or a number in 1/ps."""
+    if unit.is_quantity(value):
+        try:
+            value = value.value_in_unit(unit.picosecond**-1)
+        except TypeError as error:
+            raise ValueError(f"{name} must be a rate (1/ps), got {value}") from error
+    rate = float(value)
+    if not rate >= 0:
+        raise ValueError(f"{name} must be a non-negative rate (1/ps), got {rate}")
+    return rate
+
+
+class _ThermostattedIntegrator(AxisIntegrator):
+    """An AxisIntegrator whose splitting has a thermostat, with its parameters in global variables."""
+
+    def __init__(
+        self, timestep: Any, thermostat: LangevinThermostat | CSVRThermostat, seed: int, **options: Any
+    ) -> None:
+        super().__init__(timestep, method="splitting", method_options={"thermostat": thermostat}, **options)
+        self._thermostat = thermostat
+        self._requested_seed = 0
+        self.addGlobalVariable(_SEED, float(thermostat.seed))
+        self.addGlobalVariable(_TEMPERATURE, thermostat.temperature)
+        self.setRandomNumberSeed(seed)
+
+    # -- OpenMM's thermostat protocol ---------------------------------------------------------------
+
+    def getTemperature(self) -> unit.Quantity:  # OpenMM's name
+        """The heat bath's temperature."""
+        return self.getGlobalVariableByName(_TEMPERATURE) * unit.kelvin
+
+    def setTemperature(self, temperature: Any) -> None:  # OpenMM's name
+        """Set the heat bath's temperature (K or a Quantity); takes effect at the next step."""
+        value = to_md(temperature, "temperature", "temperature")
+        if value < 0:
+            raise ValueError(f"temperature must be non-negative (K), got {value}")
+        self.setGlobalVariableByName(_TEMPERATURE, value)
+
+    def getRandomNumberSeed(self) -> int:  # OpenMM's name
+        """The seed as set (0: a random one was chosen, see :attr:`seed_in_use`)."""
+        return self._requested_seed
+
+    def setRandomNumberSeed(self, seed: int) -> None:  # OpenMM's name
+        """Key the random draws by ``seed`` (0 chooses one at random); takes effect at the next step."""
+        seed = int(seed)
+        self._requested_seed = seed
+        openmm.CustomIntegrator.setRandomNumberSeed(self, seed)
+        self.setGlobalVariableByName(_SEED, float(choose_seed() if seed == 0 else seed))
+
+    @property
+    def seed_in_use(self) -> int:
+        """The seed the draws are keyed by (restored from a checkpoint with the rest of the run)."""
+        return int(self.getGlobalVariableByName(_SEED))
+
+    # -- stepping -------------------------------------------------------------------------------------
+
+    def _pull_parameters(self) -> None:
+        """Copy the global variables (set, or restored from a checkpoint) into the core thermostat."""
+        self._thermostat.seed = self.seed_in_use
+        self._thermostat.temperature = self.getGlobalVariableByName(_TEMPERATURE)
+
+    def step(self, steps: int) -> None:
+        """Advance ``steps`` steps with the thermostat's current parameters."""
+        self._pull_parameters()
+        super().step(steps)
+
+
+class AxisLangevinIntegrator(_ThermostattedIntegrator):
+    """Langevin dynamics of rigid bodies in principal-axis coordinates, shaped like ``LangevinMiddleIntegrator``.
+
+    One step is B(h/2) A(h/2) O(h) A(h/2) B(h/2) on the centres, axes and body-frame angular
+    momenta (:mod:`omm_axes.core.thermostats`, eq. (1)), with the exact Ornstein-Uhlenbeck O on the
+    centre-of-mass momenta (friction ``frictionCoeff``) and on the principal components of the
+    angular momenta, each with its own moment of inertia (friction ``rotational_friction``);
+    one force evaluation per step.
+
+    Parameters
+    ----------
+    temperature : float or Quantity
+        Heat bath temperature (K).
+    frictionCoeff : float or Quantity
+        Translational friction gamma (1/ps).
+    stepSize : float or Quantity
+        Step h (ps).
+    rotational_friction : float or Quantity, optional
+        Rotational friction gamma_r (1/ps); by default ``frictionCoeff``.
+    seed : int
+        Random number seed; 0 picks one at random.
+    bodies, constraint_tolerance
+        As for :class:`~omm_axes.openmm.integrator.AxisIntegrator`.
+
+    Examples
+    --------
+    >>> from openmm import unit
+    >>> integrator = AxisLangevinIntegrator(300 * unit.kelvin, 1 / unit.picosecond, 4 * unit.femtoseconds)
+    >>> integrator.getFriction()
+    Quantity(value=1.0, unit=/picosecond)
+    """
+
+    _FRICTION = "axes_friction"
+    _ROTATIONAL_FRICTION = "axes_rotational_friction"  # -1: the translational friction
+
+    def __init__(
+        self,
+        temperature: Any,
+        frictionCoeff: Any,
+        stepSize: Any,
+        *,
+        rotational_friction: Any = None,
+        seed: int = 0,
+        bodies: Any = None,
+        constraint_tolerance: float = 1e-10,
+    ):
+        thermostat = LangevinThermostat(
+            to_md(temperature, "temperature", "temperature"),
+            _rate(frictionCoeff, "frictionCoeff"),
+            None if rotational_friction is None else _rate(rotational_friction, "rotational_friction"),
+            seed=1,
+        )
+        super().__init__(stepSize, thermostat, seed, bodies=bodies, constraint_tolerance=constraint_tolerance)
+        self.addGlobalVariable(self._FRICTION, thermostat.friction)
+        self.addGlobalVariable(
+            self._ROTATIONAL_FRICTION, -1.0 if rotational_friction is None else thermostat.rotational_rate
+        )
+
+    def getFriction(self) -> unit.Quantity:  # OpenMM's name
+        """The translational friction coefficient."""
+        return self.getGlobalVariableByName(self._FRICTION) / unit.picosecond
+
+    def setFriction(self, friction: Any) -> None:  # OpenMM's name
+        """Set the translational friction (1/ps or a Quantity); takes effect at the next step."""
+        self.setGlobalVariableByName(self._FRICTION, _rate(friction, "friction"))
+
+    @property
+    def rotational_friction(self) -> unit.Quantity:
+        """The rotational friction gamma_r (the translational one unless set)."""
+        value = self.getGlobalVariableByName(self._ROTATIONAL_FRICTION)
+        return (self.getGlobalVariableByName(self._FRICTION) if value < 0 else value) / unit.picosecond
+
+    @rotational_friction.setter
+    def rotational_friction(self, friction: Any) -> None:
+        """Set gamma_r (1/ps or a Quantity); None follows the translational friction."""
+        self.setGlobalVariableByName(
+            self._ROTATIONAL_FRICTION, -1.0 if friction is None else _rate(friction, "rotational_friction")
+        )
+
+    def _pull_parameters(self) -> None:
+        super()._pull_parameters()
+        thermostat = self._thermostat
+        assert isinstance(thermostat, LangevinThermostat)
+        thermostat.friction = self.getGlobalVariableByName(self._FRICTION)
+        rotational = self.getGlobalVariableByName(self._ROTATIONAL_FRICTION)
+        thermostat.rotational_friction = None if rotational < 0 else rotational
+
+
+class AxisCSVRIntegrator(_ThermostattedIntegrator):
+    """Rigid-body dynamics with Bussi-Donadio-Parrinello stochastic velocity rescaling (canonical, global).
+
+    One step is B(h/2) A(h/2) O(h) A(h/2) B(h/2) with O the exact rescaling of the total kinetic
+    energy, translation and rotation together, towards ``temperature`` with relaxation time
+    ``relaxationTime`` (:mod:`omm_axes.core.thermostats`, eq. (8)); the degrees of freedom are
+    :attr:`~omm_axes.openmm.integrator.AxisIntegrator.degrees_of_freedom`.
+
+    Parameters
+    ----------
+    temperature : float or Quantity
+        Heat bath temperature (K).
+    relaxationTime : float or Quantity
+        tau (ps), positive.
+    stepSize : float or Quantity
+        Step h (ps).
+    seed : int
+        Random number seed; 0 picks one at random.
+    bodies, constraint_tolerance
+        As for :class:`~omm_axes.openmm.integrator.AxisIntegrator`.
+    """
+
+    _RELAXATION_TIME = "axes_relaxation_time"  # ps
+
+    def __init__(
+        self,
+        temperature: Any,
+        relaxationTime: Any,
+        stepSize: Any,
+        *,
+        seed: int = 0,
+        bodies: Any = None,
+        constraint_tolerance: float = 1e-10,
+    ):
+        thermostat = CSVRThermostat(
+            to_md(temperature, "temperature", "temperature"),
+            to_md(relaxationTime, "time", "relaxationTime"),
+            seed=1,
+        )
+        super().__init__(stepSize, thermostat, seed, bodies=bodies, constraint_tolerance=constraint_tolerance)
+        self.addGlobalVariable(self._RELAXATION_TIME, thermostat.relaxation_time)
+
+    def getRelaxationTime(self) -> unit.Quantity:
+        """The relaxation time tau of the kinetic energy."""
+        return self.getGlobalVariableByName(self._RELAXATION_TIME) * unit.picosecond
+
+    def setRelaxationTime(self, relaxation_time: Any) -> None:
+        """Set tau (ps or a Quantity), positive; takes effect at the next step."""
+        value = to_md(relaxation_time, "time", "relaxationTime")
+        if not value > 0:
+            raise ValueError(f"relaxationTime must be positive (ps), got {value}")
+        self.setGlobalVariableByName(self._RELAXATION_TIME, value)
+
+    def _pull_parameters(self) -> None:
+        super()._pull_parameters()
+        thermostat = self._thermostat
+        assert isinstance(thermostat, CSVRThermostat)
+        thermostat.relaxation_time = self.getGlobalVariableByName(self._RELAXATION_TIME)
+        thermostat.degrees_of_freedom = self.degrees_of_freedom
