@@ -48,16 +48,41 @@ class _Parser(argparse.ArgumentParser):
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="omm-axes", description="Principal-axis rigid-body MD (Perram & Petersen) for OpenMM.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    run = commands.add_parser("run", help="NVE run of a BCC propane box; prints energy and constraint figures")
+    run = commands.add_parser(
+        "run", help="NVE or NVT run of a BCC propane box; prints energy, temperature and constraint figures"
+    )
     run.add_argument("--cells", type=_positive_int, default=2, help="BCC cells per edge: 2*cells^3 molecules (2: 16)")
-    run.add_argument("--temperature", type=float, default=300.0, help="initial temperature, K (default 300)")
+    run.add_argument(
+        "--temperature",
+        type=float,
+        default=300.0,
+        help="initial and (NVT, NPT) heat-bath temperature, K (default 300)",
+    )
     run.add_argument("--density", type=float, default=2.5, help="molecules per nm^3 (default 2.5, Table 1)")
     run.add_argument("--seed", type=int, default=0, help="random seed of orientations and velocities")
     run.add_argument("--cutoff", type=float, default=0.9, help="Lennard-Jones cutoff, nm (default 0.9)")
     run.add_argument("--switch-distance", type=float, default=0.6, help="switching starts here, nm; <= 0: none")
     run.add_argument("--image-sum", action="store_true", help="numpy platform: sum all periodic images (any cutoff)")
     run.add_argument("--platform", default="numpy", help="numpy (double-precision NumPy forces) or an OpenMM platform")
-    run.add_argument("--integrator", default="paper", help="paper, rk5, rk4, or verlet (OpenMM, with constraints)")
+    run.add_argument(
+        "--integrator",
+        help="paper, splitting, rk5, rk4, or verlet (OpenMM, with constraints); default paper in NVE, "
+        "splitting in NVT",
+    )
+    run.add_argument(
+        "--ensemble",
+        default="nve",
+        help="nve, nvt or npt (default nve); nvt: the splitting with a rigid-body thermostat, or with "
+        "--integrator verlet OpenMM's LangevinMiddleIntegrator; npt: verlet only so far (MonteCarloBarostat)",
+    )
+    run.add_argument(
+        "--thermostat",
+        default="langevin",
+        help="langevin (friction on centre-of-mass and angular momenta) or csvr (Bussi's stochastic velocity "
+        "rescaling, relaxation time 1/friction); default langevin",
+    )
+    run.add_argument("--friction", type=float, default=1.0, help="thermostat friction, 1/ps (default 1)")
+    run.add_argument("--pressure", type=float, help="npt pressure, bar (default 1)")
     run.add_argument("--form", help="lagrangian (default) or hamiltonian; not with --integrator verlet")
     run.add_argument(
         "--no-correction",
@@ -147,7 +172,7 @@ def _notice(line: str) -> None:
 #: Options of ``run`` that a resumed run takes from its folder instead.
 _SETTING_OPTIONS = (
     "cells temperature density seed cutoff switch_distance image_sum platform integrator form no_correction "
-    "timestep start_timestep steps report_interval output checkpoint_interval"
+    "timestep start_timestep steps report_interval output checkpoint_interval ensemble thermostat friction pressure"
 ).split()
 
 
@@ -162,7 +187,8 @@ def _run(args: argparse.Namespace) -> int:
             raise ValueError(f"--resume takes the run's settings from its folder: drop {flags}")
         result = resume_propane(args.resume, progress=_progress_printer(sys.stderr), notify=_notice)
         return _report(result, result.folder)
-    if args.integrator == "verlet" and (args.form is not None or args.no_correction):
+    integrator = args.integrator or ("paper" if args.ensemble == "nve" else "splitting")
+    if integrator == "verlet" and (args.form is not None or args.no_correction):
         given = [("--form", args.form is not None), ("--no-correction", args.no_correction)]
         flags = [flag for flag, used in given if used]
         raise ValueError(
@@ -179,7 +205,7 @@ def _run(args: argparse.Namespace) -> int:
         switch_distance=args.switch_distance if args.switch_distance > 0 else None,
         image_sum=args.image_sum,
         platform=args.platform,
-        integrator=args.integrator,
+        integrator=integrator,
         form=args.form or "lagrangian",
         correction=None if args.no_correction else "paper",
         timestep_fs=args.timestep,
@@ -187,6 +213,10 @@ def _run(args: argparse.Namespace) -> int:
         steps=args.steps,
         report_interval=args.report_interval,
         checkpoint_interval=args.checkpoint_interval,
+        ensemble=args.ensemble,
+        thermostat=args.thermostat,
+        friction=args.friction,
+        pressure=args.pressure,
     )
     result = run_propane(settings, args.output, progress=_progress_printer(sys.stderr), notify=_notice)
     return _report(result, result.folder)
@@ -198,7 +228,14 @@ def _report(result, folder: Path | None) -> int:
 
     s, stats, found, paper = result.settings, result.statistics, result.diagnostics, result.extra["paper"]
     switch = "none" if s.switch_distance is None else f"{s.switch_distance} nm"
-    integrator = "OpenMM VerletIntegrator + constraints" if s.integrator == "verlet" else f"{s.integrator} ({s.form})"
+    if s.integrator == "verlet":
+        integrator = "OpenMM " + ("VerletIntegrator" if s.ensemble == "nve" else "LangevinMiddleIntegrator")
+        integrator += " + constraints" + (" + MonteCarloBarostat" if s.ensemble == "npt" else "")
+    else:
+        integrator = f"{s.integrator} ({s.form})"
+    if s.ensemble != "nve":
+        bath = f"{s.thermostat}, friction {s.friction:g}/ps" if s.integrator != "verlet" else f"{s.friction:g}/ps"
+        integrator += f", {s.ensemble.upper()} at {s.temperature:g} K ({bath})"
     lines = [
         f"propane: {result.molecules} molecules, T0 = {s.temperature} K, cutoff {s.cutoff} nm, switch {switch}"
         + (", image sum" if s.image_sum else ""),
@@ -217,6 +254,13 @@ def _report(result, folder: Path | None) -> int:
             + (f"   (paper: {paper['max_scalar_product_deviation']:g})" if paper else ""),
             f"  max |u_i.u_j - delta_ij| before correction  {found['max_constraint_deviation_before_correction']:.3e}",
         ]
+    if "temperature_mean" in result.extra:
+        extra = result.extra
+        lines.append(
+            f"  mean temperature {extra['temperature_mean']:.1f} K (translational "
+            f"{extra.get('temperature_translational_mean', float('nan')):.1f} K, rotational "
+            f"{extra.get('temperature_rotational_mean', float('nan')):.1f} K)"
+        )
     lines.append(f"  final temperature {result.extra['temperature_final']:.1f} K; {result.steps_per_s:.0f} steps/s")
     if folder is not None:
         lines.append(f"  wrote {folder}/: {', '.join(OUTPUT_FILES)}")

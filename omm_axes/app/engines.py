@@ -1,4 +1,4 @@
-"""Run engines: one NVE run of a model, stepped and observed the same way whatever integrates it.
+"""Run engines: one run of a model (NVE, NVT or NPT), stepped and observed the same way whatever integrates it.
 
 :class:`RunEngine` is the interface the runs drive (``step``, ``observe``, ``positions_velocities``,
 ``diagnostics``, ``write_start``, ``save_checkpoint``, ``load_checkpoint``); there is one class per kind of
@@ -9,8 +9,14 @@ run:
 :class:`AxisIntegratorEngine`
     :class:`~omm_axes.openmm.integrator.AxisIntegrator` in an OpenMM ``Simulation``.
 :class:`VerletEngine`
-    OpenMM's ``VerletIntegrator`` with the System's constraints, started at the leapfrog
+    OpenMM's ``VerletIntegrator`` (NVE) or ``LangevinMiddleIntegrator`` (NVT; with a
+    ``MonteCarloBarostat`` for NPT) with the System's constraints, started at the leapfrog
     velocities of the same rigid state.
+
+The ensemble of a run is an :class:`Ensemble`: for the principal-axis engines NVT is the splitting
+with the Langevin or the stochastic-velocity-rescaling thermostat of
+:mod:`omm_axes.core.thermostats` (``AxisLangevinIntegrator``, ``AxisCSVRIntegrator`` on OpenMM
+platforms).
 
 What an engine needs from the model is a :class:`RunModel`. Temperatures follow OpenMM's count of
 degrees of freedom (:func:`degrees_of_freedom`), the one ``StateDataReporter`` and
@@ -40,7 +46,10 @@ from omm_axes.forces import ForceBackend
 from omm_axes.units import BOLTZMANN
 
 __all__ = [
+    "ENSEMBLES",
+    "THERMOSTATS",
     "AxisIntegratorEngine",
+    "Ensemble",
     "NumpyEngine",
     "RunEngine",
     "RunModel",
@@ -49,6 +58,62 @@ __all__ = [
     "dynamics_checkpoint_arrays",
     "leapfrog_start",
 ]
+
+
+#: Ensembles of a run and the thermostats of its principal-axis engines.
+ENSEMBLES = ("nve", "nvt", "npt")
+THERMOSTATS = ("langevin", "csvr")
+
+
+@dataclass(frozen=True)
+class Ensemble:
+    """The ensemble of a run (MD units).
+
+    Attributes
+    ----------
+    kind : {"nve", "nvt", "npt"}
+    thermostat : {"langevin", "csvr"}
+        Langevin (translational and rotational friction ``friction``) or stochastic velocity
+        rescaling (relaxation time 1 / ``friction``).
+    temperature : float
+        Heat bath (K).
+    friction : float
+        1/ps.
+    pressure : float or None
+        bar (NPT).
+    seed : int
+        Random number seed of the thermostat (non-zero: a run and its resumption draw alike).
+    """
+
+    kind: str = "nve"
+    thermostat: str = "langevin"
+    temperature: float = 300.0
+    friction: float = 1.0
+    pressure: float | None = None
+    seed: int = 1
+
+    @property
+    def thermostatted(self) -> bool:
+        """Whether the run has a heat bath (NVT or NPT)."""
+        return self.kind != "nve"
+
+    def core_thermostat(self) -> Any:
+        """The core thermostat of the principal-axis engines (None for NVE)."""
+        from omm_axes.core.thermostats import CSVRThermostat, LangevinThermostat
+
+        if not self.thermostatted:
+            return None
+        if self.thermostat == "csvr":
+            return CSVRThermostat(self.temperature, 1.0 / self.friction, seed=self.seed)
+        return LangevinThermostat(self.temperature, self.friction, seed=self.seed)
+
+    def axis_integrator(self, timestep: float) -> Any:
+        """The OpenMM integrator of the principal-axis engine for a thermostatted ensemble."""
+        from omm_axes.openmm.thermostats import AxisCSVRIntegrator, AxisLangevinIntegrator
+
+        if self.thermostat == "csvr":
+            return AxisCSVRIntegrator(self.temperature, 1.0 / self.friction, timestep, seed=self.seed)
+        return AxisLangevinIntegrator(self.temperature, self.friction, timestep, seed=self.seed)
 
 
 @dataclass(frozen=True)
@@ -253,6 +318,8 @@ class NumpyEngine:
         As for :class:`~omm_axes.core.dynamics.AxisDynamics`.
     timestep, start_timestep : float
         ps; ``start_timestep`` is the RK5 start of the paper scheme.
+    ensemble : Ensemble, optional
+        NVT: the splitting with the ensemble's thermostat (``method`` must be ``"splitting"``).
     """
 
     precision = "double"
@@ -265,6 +332,7 @@ class NumpyEngine:
         start_timestep: float,
         form: str = "lagrangian",
         correction: str | None = "paper",
+        ensemble: Ensemble | None = None,
     ):
         if model.numpy_forces is None:
             raise ValueError("this model has no NumPy force backend; choose an OpenMM platform")
@@ -278,6 +346,9 @@ class NumpyEngine:
             start_timestep=start_timestep,
             form=form,
             correction=correction,
+            method_options=(
+                None if ensemble is None or not ensemble.thermostatted else {"thermostat": ensemble.core_thermostat()}
+            ),
         )
         self.dynamics.set_site_state(model.positions, model.velocities)
         self.dof = degrees_of_freedom(self.dynamics.bodies)
@@ -326,6 +397,8 @@ class AxisIntegratorEngine:
         As for :class:`~omm_axes.openmm.integrator.AxisIntegrator`.
     timestep : float
         ps.
+    ensemble : Ensemble, optional
+        NVT: ``AxisLangevinIntegrator`` or ``AxisCSVRIntegrator`` (``method`` must be ``"splitting"``).
     """
 
     def __init__(
@@ -336,6 +409,7 @@ class AxisIntegratorEngine:
         timestep: float,
         form: str = "lagrangian",
         correction: str | None = "paper",
+        ensemble: Ensemble | None = None,
     ):
         from omm_axes.app.simulation import make_simulation
         from omm_axes.openmm.forces import platform_precision
@@ -344,7 +418,10 @@ class AxisIntegratorEngine:
         self.model = model
         self.timestep = timestep
         system, topology, positions = model.openmm_system()
-        integrator = AxisIntegrator(timestep, method=method, form=form, correction=correction)
+        if ensemble is not None and ensemble.thermostatted:
+            integrator = ensemble.axis_integrator(timestep)
+        else:
+            integrator = AxisIntegrator(timestep, method=method, form=form, correction=correction)
         self.simulation = make_simulation(
             system, topology, integrator, platform, positions=positions, velocities=model.velocities
         )
@@ -384,7 +461,7 @@ class AxisIntegratorEngine:
 
 
 class VerletEngine:
-    """OpenMM's ``VerletIntegrator`` with the System's constraints, from the same rigid start.
+    """OpenMM's ``VerletIntegrator`` (or ``LangevinMiddleIntegrator``) with the System's constraints, same start.
 
     The start is made rigid by OpenMM's own solver and shifted to the leapfrog velocities v(-h/2)
     (:func:`leapfrog_start`). The kinetic energy observed is the time-centred, constraint-projected
@@ -400,9 +477,20 @@ class VerletEngine:
         ps.
     constraint_tolerance : float
         OpenMM's constraint tolerance.
+    ensemble : Ensemble, optional
+        NVT: ``LangevinMiddleIntegrator`` at the ensemble's temperature and friction (its velocities,
+        like Verlet's, are half a step behind the positions); NPT: with a ``MonteCarloBarostat``
+        at its pressure and temperature (every 25 steps, OpenMM's default). Langevin only.
     """
 
-    def __init__(self, model: RunModel, platform: str, timestep: float, constraint_tolerance: float = 1e-10):
+    def __init__(
+        self,
+        model: RunModel,
+        platform: str,
+        timestep: float,
+        constraint_tolerance: float = 1e-10,
+        ensemble: Ensemble | None = None,
+    ):
         import openmm
 
         from omm_axes.app.simulation import make_simulation
@@ -413,7 +501,21 @@ class VerletEngine:
         self.constraint_tolerance = constraint_tolerance
         self.bodies = RigidBodySet(model.bodies)
         system, topology, positions = model.openmm_system()
-        integrator = openmm.VerletIntegrator(timestep)
+        if ensemble is not None and ensemble.thermostatted:
+            if ensemble.thermostat != "langevin":
+                raise ValueError(
+                    f"OpenMM has no {ensemble.thermostat} integrator for --integrator verlet: "
+                    "use --thermostat langevin"
+                )
+            integrator = openmm.LangevinMiddleIntegrator(ensemble.temperature, ensemble.friction, timestep)
+            integrator.setRandomNumberSeed(ensemble.seed)
+            if ensemble.kind == "npt":
+                pressure = 1.0 if ensemble.pressure is None else ensemble.pressure
+                barostat = openmm.MonteCarloBarostat(pressure, ensemble.temperature)
+                barostat.setRandomNumberSeed(ensemble.seed)
+                system.addForce(barostat)
+        else:
+            integrator = openmm.VerletIntegrator(timestep)
         integrator.setConstraintTolerance(constraint_tolerance)
         self.simulation = make_simulation(
             system, topology, integrator, platform, positions=positions, velocities=model.velocities

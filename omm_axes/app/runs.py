@@ -1,11 +1,13 @@
-"""Complete NVE runs of a propane box, with the principal-axis integrator or OpenMM's Verlet.
+"""Complete NVE, NVT (and, with OpenMM's integrators, NPT) runs of a propane box.
 
 This is the layer the command line calls: it builds the system, runs it, samples the energy,
 writes the output folder and returns the measured figures; the command line only parses and
 prints. :func:`make_engine` picks the engine of a run from its settings
 (:mod:`omm_axes.app.engines`): forces from the NumPy backend (``platform="numpy"``) or from an
 OpenMM platform, and ``integrator="verlet"`` is OpenMM's ``VerletIntegrator`` with the molecules'
-constraints, so that both sides of a comparison are one option apart.
+constraints (``LangevinMiddleIntegrator``, and a ``MonteCarloBarostat`` in NPT), so that both sides
+of a comparison are one option apart. NVT with the principal-axis integrator is the splitting
+scheme with a rigid-body thermostat (:mod:`omm_axes.core.thermostats`).
 
 The output folder is written under a unique temporary name beside it and renamed when the run
 is complete (:mod:`omm_axes.app.output`), so a folder with the final name is never half-written.
@@ -32,7 +34,10 @@ from numpy.typing import NDArray
 
 from omm_axes import __version__
 from omm_axes.app.engines import (
+    ENSEMBLES,
+    THERMOSTATS,
     AxisIntegratorEngine,
+    Ensemble,
     NumpyEngine,
     RunEngine,
     RunModel,
@@ -41,6 +46,7 @@ from omm_axes.app.engines import (
 )
 from omm_axes.app.output import LOCK_FILE, OutputFolder
 from omm_axes.app.trajectory import TrajectoryWriter
+from omm_axes.core.rigidbody import RigidBodySet
 from omm_axes.core.schemes import METHODS
 from omm_axes.models.propane import (
     DEFAULT_TEMPERATURE,
@@ -49,7 +55,7 @@ from omm_axes.models.propane import (
     PropaneModel,
     build_propane,
 )
-from omm_axes.units import FEMTOSECOND
+from omm_axes.units import BOLTZMANN, FEMTOSECOND
 
 __all__ = [
     "CHECKPOINT_FILE",
@@ -133,6 +139,15 @@ class PropaneRun:
     checkpoint_interval : int or None
         Steps between checkpoints of a run with an output folder (a multiple of
         ``report_interval``); None: none.
+    ensemble : {"nve", "nvt", "npt"}
+        NVT and NPT hold the heat bath at ``temperature`` (also the start's temperature).
+    thermostat : {"langevin", "csvr"}
+        Langevin (friction ``friction`` on translation and rotation) or stochastic velocity
+        rescaling (relaxation time 1 / ``friction``); OpenMM's integrator is Langevin only.
+    friction : float
+        1/ps.
+    pressure : float or None
+        NPT pressure (bar); None: 1 bar.
     """
 
     cells: int = 2
@@ -153,6 +168,45 @@ class PropaneRun:
     steps: int = 1000
     report_interval: int = 10
     checkpoint_interval: int | None = None
+    ensemble: str = "nve"
+    thermostat: str = "langevin"
+    friction: float = 1.0
+    pressure: float | None = None
+
+    def ensemble_settings(self) -> Ensemble:
+        """The :class:`~omm_axes.app.engines.Ensemble` of the run; the thermostat's seed follows ``seed``."""
+        return Ensemble(self.ensemble, self.thermostat, self.temperature, self.friction, self.pressure, self.seed + 1)
+
+    def _validate_ensemble(self) -> None:
+        if self.ensemble not in ENSEMBLES:
+            raise ValueError(f"--ensemble: unknown ensemble {self.ensemble!r}; choose one of: {', '.join(ENSEMBLES)}")
+        if self.thermostat not in THERMOSTATS:
+            raise ValueError(
+                f"--thermostat: unknown thermostat {self.thermostat!r}; choose one of: {', '.join(THERMOSTATS)}"
+            )
+        if not self.friction > 0:
+            raise ValueError(f"--friction must be positive, got {self.friction} /ps")
+        if self.pressure is not None and self.ensemble != "npt":
+            raise ValueError(f"--pressure applies to --ensemble npt, not {self.ensemble}: drop it or use npt")
+        if self.ensemble == "nve":
+            return
+        if self.integrator == "verlet":
+            if self.thermostat != "langevin":
+                raise ValueError(
+                    f"--integrator verlet is OpenMM's LangevinMiddleIntegrator in {self.ensemble}; "
+                    "OpenMM has no stochastic velocity rescaling: use --thermostat langevin"
+                )
+            return
+        if self.integrator != "splitting":
+            raise ValueError(
+                f"--ensemble {self.ensemble} with the principal-axis integrator uses the splitting scheme's "
+                f"thermostats, not {self.integrator}: use --integrator splitting (or verlet)"
+            )
+        if self.ensemble == "npt":
+            raise ValueError(
+                "--ensemble npt is not yet available with the principal-axis integrator (no barostat yet): "
+                "use --integrator verlet for NPT, or --ensemble nvt"
+            )
 
     def validate(self) -> None:
         """One-line ValueErrors for settings that cannot run, before anything is built."""
@@ -179,6 +233,7 @@ class PropaneRun:
             raise ValueError(
                 f"--integrator: unknown integrator {self.integrator!r}; choose one of: {', '.join(INTEGRATORS)}"
             )
+        self._validate_ensemble()
         if self.timestep_fs <= 0:
             raise ValueError(f"--timestep must be positive, got {self.timestep_fs} fs")
         if self.start_timestep_fs is not None and self.start_timestep_fs <= 0:
@@ -245,15 +300,28 @@ def propane_model(box: PropaneBox, settings: PropaneRun) -> RunModel:
 def make_engine(settings: PropaneRun, model: RunModel) -> RunEngine:
     """The engine of a run: NumPy backend, AxisIntegrator or OpenMM's Verlet, as ``settings`` say."""
     h = settings.timestep_fs * FEMTOSECOND
+    ensemble = settings.ensemble_settings()
     if settings.platform == "numpy":
         start = DEFAULT_START_TIMESTEP_FS if settings.start_timestep_fs is None else settings.start_timestep_fs
         return NumpyEngine(
-            model, settings.integrator, h, start * FEMTOSECOND, form=settings.form, correction=settings.correction
+            model,
+            settings.integrator,
+            h,
+            start * FEMTOSECOND,
+            form=settings.form,
+            correction=settings.correction,
+            ensemble=ensemble,
         )
     if settings.integrator == "verlet":
-        return VerletEngine(model, settings.platform, h, settings.constraint_tolerance)
+        return VerletEngine(model, settings.platform, h, settings.constraint_tolerance, ensemble=ensemble)
     return AxisIntegratorEngine(
-        model, settings.platform, settings.integrator, h, form=settings.form, correction=settings.correction
+        model,
+        settings.platform,
+        settings.integrator,
+        h,
+        form=settings.form,
+        correction=settings.correction,
+        ensemble=ensemble,
     )
 
 
@@ -263,7 +331,7 @@ def paper_figures(settings: PropaneRun, molecules: int) -> dict[str, Any] | None
     The protocol: the paper scheme with its correction, the Table 1 model, NVE, and the size,
     length and timesteps of one of the tables.
     """
-    if settings.integrator != "paper" or settings.correction != "paper":
+    if settings.integrator != "paper" or settings.correction != "paper" or settings.ensemble != "nve":
         return None
     if settings.density != PropaneModel().number_density or settings.outer_bond_length is not None:
         return None
@@ -453,6 +521,25 @@ def _read_rows(path: Path, size: int) -> list[dict[str, float]]:
     return [{key: (int(value) if key == "step" else float(value)) for key, value in row.items()} for row in rows]
 
 
+def _temperature_means(energies: dict[str, NDArray], dof: int, bodies: list, settings: PropaneRun) -> dict[str, float]:
+    """Mean temperatures over the rows after the first (the start), whole and by part, each with its own count.
+
+    Translation has 3 per body minus what a removed momentum takes (the whole count's shortfall
+    from the bodies'), rotation the rest.
+    """
+    if settings.ensemble == "nve" or energies["temperature"].size < 2:
+        return {}
+    body_set = RigidBodySet(bodies)
+    translational_dof = 3 * body_set.n_bodies - (body_set.degrees_of_freedom - dof)
+    rotational_dof = body_set.degrees_of_freedom - 3 * body_set.n_bodies
+    means = {"temperature_mean": float(energies["temperature"][1:].mean())}
+    for part, count in (("translational", translational_dof), ("rotational", rotational_dof)):
+        if count > 0:
+            kinetic = float(energies[f"kinetic_{part}"][1:].mean())
+            means[f"temperature_{part}_mean"] = 2.0 * kinetic / (count * BOLTZMANN)
+    return means
+
+
 def _run(
     settings: PropaneRun,
     box: PropaneBox,
@@ -544,6 +631,7 @@ def _run(
             "platform": settings.platform,
             "precision": engine.precision,
             "temperature_final": float(energies["temperature"][-1]),
+            **_temperature_means(energies, engine.dof, model.bodies, settings),
             "stepping_steps_per_s": done / stepping if stepping > 0 else float("nan"),
             "paper": paper_figures(settings, box.n_molecules),
             **({"resumed_at_steps": resumed} if resumed else {}),

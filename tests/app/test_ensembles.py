@@ -1,0 +1,88 @@
+"""omm-axes run in NVT and NPT: the thermostatted engines, their options and their refusals."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from omm_axes.app.cli import main
+from omm_axes.app.runs import PropaneRun, run_propane
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"platform": "numpy", "thermostat": "langevin"},
+        {"platform": "numpy", "thermostat": "csvr", "friction": 20.0},
+        {"platform": "Reference", "thermostat": "langevin"},
+        {"platform": "Reference", "integrator": "verlet"},
+    ],
+)
+def test_nvt_runs_hold_the_bath_temperature(changes):
+    # 16 molecules started at the bath's 400 K (without a bath the lattice start drifts by tens of K:
+    # the README's NVE run goes from 300 K to 370 K) with friction 10-20/ps: the mean
+    # over the second half of 2 ps is near 400 K. 96 dof, T relaxes in ~0.1 ps, ~25 independent samples
+    # of 14% spread: standard error ~3%; the bound 12% is 4 of those.
+    settings = PropaneRun(
+        temperature=400.0,
+        ensemble="nvt",
+        integrator=changes.pop("integrator", "splitting"),
+        friction=changes.pop("friction", 10.0),
+        timestep_fs=4.0,
+        steps=500,
+        report_interval=5,
+        **changes,
+    )
+    result = run_propane(settings)
+    second_half = result.energies["temperature"][len(result.energies["temperature"]) // 2 :]
+    assert np.mean(second_half) == pytest.approx(400.0, rel=0.12)
+    assert result.extra["temperature_mean"] == pytest.approx(np.mean(result.energies["temperature"][1:]))
+    assert result.extra["temperature_translational_mean"] > 0 and result.extra["temperature_rotational_mean"] > 0
+
+
+def test_thermostatted_numpy_run_is_reproducible_and_follows_the_seed():
+    settings = PropaneRun(ensemble="nvt", integrator="splitting", steps=40, report_interval=10, timestep_fs=4.0)
+    first, again = run_propane(settings), run_propane(settings)
+    np.testing.assert_array_equal(first.energies["total"], again.energies["total"])
+    other = run_propane(PropaneRun(**{**settings.__dict__, "seed": 5}))
+    assert not np.array_equal(first.energies["total"][1:], other.energies["total"][1:])
+
+
+def test_cli_nvt_prints_the_temperatures_and_records_the_ensemble(tmp_path, capsys):
+    folder = tmp_path / "nvt"
+    arguments = ["run", "--ensemble", "nvt", "--thermostat", "csvr", "--friction", "10", "--steps", "20"]
+    assert main([*arguments, "--output", str(folder)]) == 0
+    printed = capsys.readouterr().out
+    assert "splitting (lagrangian)" in printed and "NVT at 300 K (csvr, friction 10/ps)" in printed
+    assert "mean temperature" in printed and "rotational" in printed
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["settings"]["ensemble"] == "nvt" and summary["settings"]["thermostat"] == "csvr"
+
+
+def test_cli_npt_with_openmm_langevin_and_barostat(capsys):
+    arguments = ["run", "--ensemble", "npt", "--integrator", "verlet", "--platform", "Reference", "--steps", "30"]
+    assert main([*arguments, "--pressure", "100"]) == 0
+    assert "LangevinMiddleIntegrator + constraints + MonteCarloBarostat" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "arguments, message",
+    [
+        (["--ensemble", "nvx"], "unknown ensemble 'nvx'"),
+        (["--ensemble", "nvt", "--thermostat", "nose"], "unknown thermostat 'nose'"),
+        (["--ensemble", "nvt", "--friction", "0"], "--friction must be positive"),
+        (["--ensemble", "nvt", "--integrator", "paper"], "use --integrator splitting"),
+        (["--ensemble", "npt"], "--ensemble npt is not yet available with the principal-axis integrator"),
+        (["--pressure", "10"], "--pressure applies to --ensemble npt"),
+        (
+            ["--ensemble", "nvt", "--integrator", "verlet", "--platform", "Reference", "--thermostat", "csvr"],
+            "use --thermostat langevin",
+        ),
+    ],
+)
+def test_bad_ensemble_options_get_one_line_errors(arguments, message, capsys):
+    assert main(["run", "--steps", "5", *arguments]) == 2
+    error = capsys.readouterr().err.strip()
+    assert message in error and "\n" not in error and "Traceback" not in error
