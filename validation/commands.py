@@ -12,7 +12,7 @@ from pathlib import Path
 
 from omm_axes.app.cli import make_output_folder
 
-__all__ = ["compare", "paper", "validate"]
+__all__ = ["compare", "paper", "thermostats", "validate"]
 
 
 def paper(commands) -> None:
@@ -27,6 +27,26 @@ def compare(commands) -> None:
     parser.add_argument("--quick", action="store_true", help="16 molecules, three timesteps, short runs")
     parser.add_argument("--output", type=Path, default=Path("."), help="folder for compare.json and figures")
     parser.set_defaults(handler=_run_compare)
+
+
+def thermostats(commands) -> None:
+    parser = commands.add_parser(
+        "thermostats", help="NVE and NVT of rigid propane: splitting, thermostats and OpenMM's constrained integrators"
+    )
+    parser.add_argument("--quick", action="store_true", help="16 molecules on Reference, short runs (seconds)")
+    parser.add_argument("--platform", help="OpenMM platform (default CPU; Reference with --quick)")
+    parser.add_argument("--nve-cells", type=int, help="NVE box: 2*cells^3 molecules (default 2; 10: 2000)")
+    parser.add_argument("--nvt-cells", type=int, nargs="+", help="NVT boxes (default 2; 5 10: 250 and 2000)")
+    parser.add_argument("--nve-ps", type=float, help="NVE length per run, ps (default 10; quick 0.1)")
+    parser.add_argument("--nvt-ps", type=float, help="NVT production per run, ps (default 20; quick 0.3)")
+    parser.add_argument("--nve-timesteps", type=float, nargs="+", help="fs (default 2 4)")
+    parser.add_argument("--nvt-timesteps", type=float, nargs="+", help="fs (default 1 2 4; quick 2)")
+    parser.add_argument(
+        "--equilibration-ps", type=float, help="NVT equilibration per run, ps (twice that before all; default 2)"
+    )
+    parser.add_argument("--friction", type=float, help="thermostat friction, 1/ps (default 1; quick 5)")
+    parser.add_argument("--output", type=Path, default=Path("."), help="folder for thermostats.json, .md and .png")
+    parser.set_defaults(handler=_run_thermostats)
 
 
 def validate(commands) -> None:
@@ -49,6 +69,27 @@ def _run_compare(args: argparse.Namespace) -> int:
 
     make_output_folder(args.output)
     return part.write(args.output, quick=args.quick)
+
+
+def _run_thermostats(args: argparse.Namespace) -> int:
+    from omm_axes_validation import thermostats as part
+
+    make_output_folder(args.output)
+    options = {
+        key: getattr(args, key)
+        for key in (
+            "platform",
+            "nve_cells",
+            "nvt_cells",
+            "nve_ps",
+            "nvt_ps",
+            "nve_timesteps",
+            "nvt_timesteps",
+            "equilibration_ps",
+            "friction",
+        )
+    }
+    return part.write(args.output, quick=args.quick, **options)
 
 
 def _run_validate(args: argparse.Namespace) -> int:

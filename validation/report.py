@@ -3,7 +3,8 @@
 Runs, in order: the paper's tables (:mod:`paper`), the energy-conservation scan
 (:mod:`energy_conservation`), the section 3.3 example (:mod:`section33`) and the comparison with
 OpenMM's constrained Verlet (:mod:`compare`, which includes the equilibrium comparison of
-:mod:`equilibrium`), each writing its JSON and PNG files into the output folder;
+:mod:`equilibrium`) and the NVE and NVT comparison of the thermostats (:mod:`thermostats`), each
+writing its JSON and PNG files into the output folder;
 then writes ``report.md`` from those files, with the settings and package versions. ``--quick``
 runs every part in its quick form, on tiny systems and short runs. A part whose results are
 already in the folder can be reused with ``--reuse``.
@@ -43,13 +44,14 @@ def _versions() -> dict:
 
 
 def _run_parts(output: Path, quick: bool, reuse: bool) -> dict:
-    from omm_axes_validation import compare, energy_conservation, paper, section33
+    from omm_axes_validation import compare, energy_conservation, paper, section33, thermostats
 
     parts = {
         "paper": (lambda: paper.write(output, quick), "paper.json"),
         "energy scan": (lambda: energy_conservation.write(output, quick), "energy_conservation.json"),
         "section33": (lambda: section33.write(output, t_end=8.0 if quick else 40.0), "section33.json"),
         "compare": (lambda: compare.write(output, quick), "compare.json"),
+        "thermostats": (lambda: thermostats.write(output, quick), "thermostats.json"),
     }
     timings = {}
     for name, (job, result_file) in parts.items():
@@ -284,6 +286,15 @@ def write_report(output: Path, timings: dict) -> Path:
     for key, label in (("rdf_C1-C1", "RDF C1-C1"), ("rdf_C2-C2", "RDF C2-C2"), ("orientational_c1", "C_1(t) of u_1")):
         fraction = next(v for k, v in verdict[key].items() if k.startswith("fraction"))
         lines.append(f"| {label} | | | {verdict[key]['agree']} ({fraction:.0%} of points within 2 sigma) |")
+    if (output / "thermostats.json").exists():
+        from omm_axes_validation.thermostats import section as thermostat_section
+
+        lines += [
+            "",
+            "## 5. Thermostats and NVE",
+            "",
+            *thermostat_section(json.loads((output / "thermostats.json").read_text())),
+        ]
     path = output / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path

@@ -1,0 +1,68 @@
+"""The thermostat validation part (quick mode) writes its figures; its verdicts measure what they claim."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from omm_axes_validation.thermostats import NVE_INTEGRATORS, NVT_CONTENDERS, section, verdicts
+
+from omm_axes.app.cli import main
+
+
+def test_quick_thermostat_part_writes_nve_and_nvt_figures(tmp_path):
+    assert main(["thermostats", "--quick", "--output", str(tmp_path)]) == 0
+    report = json.loads((tmp_path / "thermostats.json").read_text())
+    assert {r["integrator"] for r in report["nve"]} == set(NVE_INTEGRATORS)
+    assert not any(r["failed"] for r in report["nve"])  # 16 molecules at 2 and 4 fs: every scheme is stable
+    splitting = [r for r in report["nve"] if r["integrator"] == "splitting"]
+    # A second-order scheme: the energy fluctuation grows with dt (roughly as dt^2 from 2 to 4 fs).
+    assert splitting[1]["rel_fluctuation"] > 2 * splitting[0]["rel_fluctuation"]
+    assert {r["contender"] for r in report["nvt"]} == set(NVT_CONTENDERS)
+    # The quick runs are far too short for the verdicts (0.3 ps just after the lattice has melted);
+    # they only show that each contender runs near the bath and that errors come out.
+    for row in report["nvt"]:
+        for key in ("temperature_translational_K", "temperature_rotational_K"):
+            value, error = row[key]
+            assert 100 < value < 700 and error > 0
+    assert (tmp_path / "thermostats.png").stat().st_size > 1000
+    assert "Beyond 2 sigma" in (tmp_path / "thermostats.md").read_text()
+
+
+def _run(temperature, potential, g, spread=1.0):
+    r = np.linspace(0.1, 1.0, 10)
+    return {
+        "temperature_translational_K": (temperature, 2.0 * spread),
+        "temperature_rotational_K": (300.0, 2.0 * spread),
+        "kinetic_mean_ratio": (1.0, 0.01),
+        "kinetic_variance_ratio": (1.3, 0.1),
+        "potential_kJ_per_mol": (potential, 1.0 * spread),
+        "rdf_C1-C1": {"r_nm": r.tolist(), "g": g.tolist(), "g_err": np.full(10, 0.05).tolist()},
+    }
+
+
+def test_verdicts_flag_what_lies_beyond_two_sigma():
+    g = np.linspace(0.0, 2.0, 10)
+    reference = _run(300.0, -100.0, g)
+    good = verdicts(_run(302.0, -101.0, g + 0.05), reference)
+    assert good["temperature_translational_K"]["agree"] and good["potential_vs_verlet"]["agree"]
+    assert good["rdf_vs_verlet"]["agree"] and good["kinetic_mean_ratio"]["agree"]
+    assert not good["kinetic_variance_ratio"]["agree"]  # 1.3 +- 0.1 is 3 sigma from canonical
+    bad = verdicts(_run(310.0, -106.0, g + 0.3), reference)
+    assert not bad["temperature_translational_K"]["agree"]  # 5 sigma
+    assert not bad["potential_vs_verlet"]["agree"]  # 6 / sqrt(2) = 4.2 sigma
+    assert not bad["rdf_vs_verlet"]["agree"]
+    assert "potential_vs_verlet" not in verdicts(reference, reference)
+
+
+def test_section_reports_failed_runs():
+    report = {
+        "platform": "Reference",
+        "blocks": 3,
+        "settings": {"nve_cells": 2, "nve_ps": 1.0, "sample_every_steps": 5, "nvt_ps": 1.0,
+                     "nvt_equilibration_ps": 0.1, "friction_per_ps": 1.0},
+        "nve": [{"integrator": "paper", "dt_fs": 8.0, "failed": True, "error": "the integration diverged"}],
+        "nvt": [],
+    }  # fmt: skip
+    text = "\n".join(section(report))
+    assert "| paper | 8.0 | failed: the integration diverged" in text and "Beyond 2 sigma: none" in text

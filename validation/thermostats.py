@@ -1,0 +1,363 @@
+"""NVE and NVT of rigid propane: the splitting with rigid-body thermostats against OpenMM's constrained integrators.
+
+Protocol. The BCC box is equilibrated with OpenMM's ``LangevinMiddleIntegrator`` + SETTLE at 300 K
+(:func:`omm_axes_validation.equilibrium.equilibrate`); from that one state:
+
+* NVE, at each timestep, for the symplectic splitting, the paper scheme and ``VerletIntegrator`` +
+  SETTLE: the relative energy drift per ns (slope of a line through E(t) over |mean E|) and the
+  relative fluctuation std(E) / |mean E|; a run that diverges is recorded as failed.
+* NVT at 300 K, at each timestep, for ``AxisLangevinIntegrator`` (friction on the centre-of-mass
+  and the body-frame angular momenta), ``AxisCSVRIntegrator`` (Bussi's stochastic velocity
+  rescaling) and ``LangevinMiddleIntegrator`` + SETTLE, each after its own short equilibration:
+  the translational and the rotational temperature (3N degrees of freedom each, the System having
+  no CMMotionRemover), the mean potential energy and the C1-C1 (CH3-CH3) RDF, with errors from
+  ``blocks`` contiguous blocks (standard error of the block means); and the kinetic-energy
+  distribution: its mean and variance against the canonical gamma distribution of N_f / 2 and
+  scale kT, <K> = N_f kT / 2 and var K = N_f (kT)^2 / 2, as the ratios of measured to canonical
+  with block errors (the moments that a wrong thermostat, e.g. Berendsen's, gets wrong).
+
+Verdicts: a temperature agrees with 300 K, and a mean potential energy with Verlet's at the same
+timestep, when they differ by less than twice the (combined) standard error; the RDFs agree when
+at least 90 % of the bins with g > 0.1 lie within 2 combined standard errors; the kinetic-energy
+moments when each ratio is within 2 standard errors of 1.
+
+Usage: omm-axes thermostats [--quick] [--output validation/results]; the full figures of the issue
+(2000 molecules NVE at 2 and 4 fs for 200 ps; 250 and 2000 molecules NVT at 1, 2, 4 fs) come from
+``omm-axes thermostats --platform CPU --nve-cells 10 --nvt-cells 5 10 --nve-ps 200 --nvt-ps 100``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import mdtraj
+import numpy as np
+from omm_axes_validation.equilibrium import equilibrate
+
+from omm_axes import analysis
+from omm_axes.app.runs import PropaneRun, energy_statistics, make_engine, propane_model
+from omm_axes.models.propane import PropaneBox, build_propane
+from omm_axes.units import BOLTZMANN
+
+RESULTS = Path(__file__).parent / "results"
+TEMPERATURE = 300.0
+CUTOFF, SWITCH = 0.9, 0.6
+NVE_INTEGRATORS = ("splitting", "paper", "verlet")
+#: NVT contenders: name -> (integrator, thermostat).
+NVT_CONTENDERS = {"axis-langevin": ("splitting", "langevin"), "axis-csvr": ("splitting", "csvr"),
+                  "verlet-langevin": ("verlet", "langevin")}  # fmt: skip
+
+
+def _settings(box: PropaneBox, platform: str, integrator: str, dt_fs: float, **changes) -> PropaneRun:
+    return PropaneRun(
+        cells=round((box.n_molecules / 2) ** (1 / 3)),
+        platform=platform,
+        integrator=integrator,
+        cutoff=CUTOFF,
+        switch_distance=SWITCH,
+        timestep_fs=dt_fs,
+        temperature=TEMPERATURE,
+        steps=1,
+        **changes,
+    )
+
+
+def _block_mean(values: np.ndarray, blocks: int) -> tuple[float, float]:
+    means = np.array([chunk.mean() for chunk in np.array_split(np.asarray(values), blocks)])
+    return float(means.mean()), float(means.std(ddof=1) / np.sqrt(blocks))
+
+
+def nve_run(box: PropaneBox, integrator: str, dt_fs: float, time_ps: float, platform: str, every: int) -> dict:
+    """Energy drift per ns and relative fluctuation of one NVE run from ``box``."""
+    settings = _settings(box, platform, integrator, dt_fs)
+    steps = max(every, int(round(time_ps * 1000 / dt_fs)))
+    row = {"integrator": integrator, "molecules": box.n_molecules, "dt_fs": dt_fs, "steps": steps, "failed": False}
+    try:
+        engine = make_engine(settings, propane_model(box, settings))
+        times, energies = [engine.time], [engine.observe()["total"]]
+        start = time.perf_counter()
+        while engine.step_count < steps:
+            engine.step(every)
+            observed = engine.observe()
+            times.append(observed["time_ps"])
+            energies.append(observed["total"])
+        wall = time.perf_counter() - start
+    except FloatingPointError as error:
+        row.update(failed=True, error=str(error).split(";")[0])
+        return row
+    figures = energy_statistics(np.array(times), np.array(energies))
+    row.update(
+        rel_drift_per_ns=1000.0 * figures["relative_drift_per_ps"],
+        rel_fluctuation=figures["relative_std"],
+        rel_energy_range=figures["energy_variation_percent"] / 100.0,
+        steps_per_s=steps / wall,
+        failed=not np.isfinite(energies).all(),
+    )
+    return row
+
+
+def nvt_run(
+    box: PropaneBox,
+    contender: str,
+    dt_fs: float,
+    time_ps: float,
+    equilibration_ps: float,
+    platform: str,
+    every: int,
+    blocks: int,
+    friction: float,
+) -> dict:
+    """Temperatures, potential energy, C1-C1 RDF and kinetic-energy moments of one NVT run from ``box``."""
+    integrator, thermostat = NVT_CONTENDERS[contender]
+    settings = _settings(box, platform, integrator, dt_fs, ensemble="nvt", thermostat=thermostat, friction=friction)
+    engine = make_engine(settings, propane_model(box, settings))
+    engine.step(int(round(equilibration_ps * 1000 / dt_fs)))
+    n, steps = box.n_molecules, int(round(time_ps * 1000 / dt_fs))
+    rows, frames = [], []
+    start = time.perf_counter()
+    for _ in range(steps // every):
+        engine.step(every)
+        rows.append(engine.observe())
+        frames.append(engine.positions_velocities()[0].astype(np.float32))
+    wall = time.perf_counter() - start
+    translational = np.array([r["kinetic_translational"] for r in rows])
+    rotational = np.array([r["kinetic_rotational"] for r in rows])
+    kinetic = translational + rotational
+    dof, kt = 6 * n, BOLTZMANN * TEMPERATURE
+    result: dict = {
+        "contender": contender,
+        "molecules": n,
+        "dt_fs": dt_fs,
+        "samples": len(rows),
+        "steps_per_s": steps / wall,
+        "temperature_translational_K": _block_mean(2 * translational / (3 * n * BOLTZMANN), blocks),
+        "temperature_rotational_K": _block_mean(2 * rotational / (3 * n * BOLTZMANN), blocks),
+        "potential_kJ_per_mol": _block_mean(np.array([r["potential"] for r in rows]), blocks),
+        "kinetic_mean_ratio": _block_mean(kinetic / (0.5 * dof * kt), blocks),
+    }
+    variances = np.array([chunk.var(ddof=1) for chunk in np.array_split(kinetic, blocks)]) / (0.5 * dof * kt**2)
+    result["kinetic_variance_ratio"] = (float(variances.mean()), float(variances.std(ddof=1) / np.sqrt(blocks)))
+    topology = mdtraj.Topology.from_openmm(box.to_topology())
+    trajectory = mdtraj.Trajectory(
+        np.array(frames),
+        topology,
+        unitcell_lengths=np.tile(box.box, (len(frames), 1)),
+        unitcell_angles=np.full((len(frames), 3), 90.0),
+    )
+    r, g, error = analysis.compute_site_rdf(
+        trajectory, "C1-C1", r_range=(0.0, min(1.2, float(box.box.min()) / 2)), n_bins=60, n_blocks=blocks
+    )
+    result["rdf_C1-C1"] = {"r_nm": r.tolist(), "g": g.tolist(), "g_err": None if error is None else error.tolist()}
+    return result
+
+
+def _z(a: tuple[float, float], b: tuple[float, float]) -> float:
+    return float(abs(a[0] - b[0]) / max(np.hypot(a[1], b[1]), 1e-300))
+
+
+def verdicts(run: dict, reference: dict | None) -> dict:
+    """The run's figures against 300 K, the canonical moments, and the Verlet run at its timestep."""
+    found: dict = {}
+    for key in ("temperature_translational_K", "temperature_rotational_K"):
+        z = _z(run[key], (TEMPERATURE, 0.0))
+        found[key] = {"sigmas": z, "agree": z < 2.0}
+    for key in ("kinetic_mean_ratio", "kinetic_variance_ratio"):
+        z = _z(run[key], (1.0, 0.0))
+        found[key] = {"sigmas": z, "agree": z < 2.0}
+    if reference is not None and reference is not run:
+        z = _z(run["potential_kJ_per_mol"], reference["potential_kJ_per_mol"])
+        found["potential_vs_verlet"] = {"sigmas": z, "agree": z < 2.0}
+        g1, g2 = np.array(run["rdf_C1-C1"]["g"]), np.array(reference["rdf_C1-C1"]["g"])
+        e1, e2 = np.array(run["rdf_C1-C1"]["g_err"]), np.array(reference["rdf_C1-C1"]["g_err"])
+        significant = (g1 > 0.1) | (g2 > 0.1)
+        fraction = float(np.mean(np.abs(g1 - g2)[significant] / np.maximum(np.hypot(e1, e2)[significant], 1e-12) < 2))
+        found["rdf_vs_verlet"] = {"fraction_within_2_sigma": fraction, "agree": fraction >= 0.9}
+    return found
+
+
+def run(
+    quick: bool = False,
+    platform: str | None = None,
+    nve_cells: int | None = None,
+    nvt_cells: list[int] | None = None,
+    nve_ps: float | None = None,
+    nvt_ps: float | None = None,
+    nve_timesteps: list[float] | None = None,
+    nvt_timesteps: list[float] | None = None,
+    equilibration_ps: float | None = None,
+    friction: float | None = None,
+) -> dict:
+    """Measure; every size and length is a parameter (the defaults: quick, or a small full form)."""
+    platform = platform or ("Reference" if quick else "CPU")
+    nve_cells = nve_cells or 2
+    nvt_cells = nvt_cells or [2]
+    nve_ps = nve_ps or (0.1 if quick else 10.0)
+    nvt_ps = nvt_ps or (0.3 if quick else 20.0)
+    nve_timesteps = nve_timesteps or ([2.0, 4.0])
+    nvt_timesteps = nvt_timesteps or ([2.0] if quick else [1.0, 2.0, 4.0])
+    equilibration_ps = equilibration_ps or (0.1 if quick else 2.0)
+    friction = friction or (5.0 if quick else 1.0)
+    blocks = 3 if quick else 5
+    every = 5 if quick else 10
+    report: dict = {"quick": quick, "platform": platform, "temperature_K": TEMPERATURE, "blocks": blocks}
+    report["settings"] = {
+        "nve_cells": nve_cells,
+        "nvt_cells": nvt_cells,
+        "nve_ps": nve_ps,
+        "nvt_ps": nvt_ps,
+        "nve_timesteps_fs": nve_timesteps,
+        "nvt_timesteps_fs": nvt_timesteps,
+        "nvt_equilibration_ps": equilibration_ps,
+        "friction_per_ps": friction,
+        "sample_every_steps": every,
+        "cutoff_nm": CUTOFF,
+        "switch_nm": SWITCH,
+    }
+    start_box = build_propane(nve_cells, TEMPERATURE, seed=0)
+    box = equilibrate(start_box, TEMPERATURE, 2 * equilibration_ps, platform, CUTOFF, SWITCH)
+    report["nve"] = [
+        nve_run(box, integrator, dt, nve_ps, platform, every) for dt in nve_timesteps for integrator in NVE_INTEGRATORS
+    ]
+    report["nvt"] = []
+    for cells in nvt_cells:
+        box = equilibrate(build_propane(cells, TEMPERATURE, seed=0), TEMPERATURE, 2 * equilibration_ps, platform,
+                          CUTOFF, SWITCH)  # fmt: skip
+        for dt in nvt_timesteps:
+            runs = {
+                name: nvt_run(box, name, dt, nvt_ps, equilibration_ps, platform, every, blocks, friction)
+                for name in NVT_CONTENDERS
+            }
+            for measured in runs.values():
+                measured["verdicts"] = verdicts(measured, runs["verlet-langevin"])
+                report["nvt"].append(measured)
+    return report
+
+
+def plot(report: dict, output: Path) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, 3, figsize=(14, 4))
+    for integrator in NVE_INTEGRATORS:
+        rows = [r for r in report["nve"] if r["integrator"] == integrator and not r["failed"]]
+        axes[0].loglog([r["dt_fs"] for r in rows], [r["rel_fluctuation"] for r in rows], "o-", label=integrator)
+    axes[0].set_xlabel("timestep (fs)")
+    axes[0].set_ylabel("NVE std(E) / |mean E|")
+    for row in report["nvt"]:
+        label = f"{row['contender']} {row['dt_fs']:g} fs, N = {row['molecules']}"
+        for i, key in enumerate(("temperature_translational_K", "temperature_rotational_K")):
+            value, error = row[key]
+            axes[1].errorbar(
+                [row["dt_fs"] + 0.08 * i + 0.03 * list(NVT_CONTENDERS).index(row["contender"])],
+                [value],
+                yerr=[error],
+                fmt="os"[i],
+                color=f"C{list(NVT_CONTENDERS).index(row['contender'])}",
+                capsize=2,
+                label=label if i == 0 else None,
+            )
+        rdf = row["rdf_C1-C1"]
+        axes[2].errorbar(rdf["r_nm"], rdf["g"], yerr=rdf["g_err"], lw=0.8, capsize=1, label=label)
+    axes[1].axhline(TEMPERATURE, color="k", lw=0.8)
+    axes[1].set_xlabel("timestep (fs); circles translational, squares rotational")
+    axes[1].set_ylabel("NVT temperature (K)")
+    axes[2].set_xlabel("r (nm)")
+    axes[2].set_ylabel("g(r), C1-C1")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6)
+    figure.suptitle(f"Thermostats and NVE, {report['platform']} platform" + (" (quick)" if report["quick"] else ""))
+    figure.tight_layout()
+    figure.savefig(output / "thermostats.png", dpi=120)
+    plt.close(figure)
+    return "thermostats.png"
+
+
+def _pm(pair) -> str:
+    return f"{pair[0]:.4g} +- {pair[1]:.2g}"
+
+
+def section(report: dict) -> list[str]:
+    """The lines of the report's section on the thermostats and NVE, from thermostats.json."""
+    s = report["settings"]
+    lines = [
+        "### NVE: splitting, paper scheme, Verlet + SETTLE",
+        "",
+        f"{2 * s['nve_cells'] ** 3} molecules, {report['platform']} platform, {s['nve_ps']} ps per run after"
+        f" Langevin equilibration; energy sampled every {s['sample_every_steps']} steps.",
+        "",
+        "| integrator | dt (fs) | drift per ns (relative) | relative fluctuation | steps/s |",
+        "|---|---|---|---|---|",
+    ]
+    for r in report["nve"]:
+        if r["failed"]:
+            lines.append(f"| {r['integrator']} | {r['dt_fs']} | failed: {r.get('error', 'non-finite')} | | |")
+        else:
+            lines.append(
+                f"| {r['integrator']} | {r['dt_fs']} | {r['rel_drift_per_ns']:.2e} | {r['rel_fluctuation']:.2e} |"
+                f" {r['steps_per_s']:.0f} |"
+            )
+    lines += [
+        "",
+        "### NVT at 300 K: rigid-body Langevin and CSVR against LangevinMiddleIntegrator + SETTLE",
+        "",
+        f"{s['nvt_ps']} ps per run after {s['nvt_equilibration_ps']} ps, friction {s['friction_per_ps']}/ps"
+        f" (CSVR: relaxation time 1/friction), errors from {report['blocks']} blocks. K ratios: measured mean and"
+        " variance of the kinetic energy over the canonical N_f kT / 2 and N_f (kT)^2 / 2. z: deviation in"
+        " standard errors (from 300 K, from 1, or from Verlet's mean potential energy at the same timestep);"
+        " RDF: fraction of C1-C1 bins within 2 sigma of Verlet's.",
+        "",
+        "![thermostats](thermostats.png)",
+        "",
+        "| contender | N | dt (fs) | T trans (K) | T rot (K) | <K> ratio | var K ratio | U (kJ/mol) | z(U) | RDF |"
+        " steps/s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in report["nvt"]:
+        v = r["verdicts"]
+        z_u = v.get("potential_vs_verlet", {}).get("sigmas")
+        rdf = v.get("rdf_vs_verlet", {}).get("fraction_within_2_sigma")
+        lines.append(
+            f"| {r['contender']} | {r['molecules']} | {r['dt_fs']} | {_pm(r['temperature_translational_K'])}"
+            f" (z {v['temperature_translational_K']['sigmas']:.1f}) | {_pm(r['temperature_rotational_K'])}"
+            f" (z {v['temperature_rotational_K']['sigmas']:.1f}) | {_pm(r['kinetic_mean_ratio'])} |"
+            f" {_pm(r['kinetic_variance_ratio'])} | {_pm(r['potential_kJ_per_mol'])} |"
+            f" {'' if z_u is None else f'{z_u:.1f}'} | {'' if rdf is None else f'{rdf:.0%}'} |"
+            f" {r['steps_per_s']:.0f} |"
+        )
+    failed = [
+        f"{r['contender']} {r['dt_fs']} fs N={r['molecules']}: {k}"
+        for r in report["nvt"]
+        for k, v in r["verdicts"].items()
+        if not v["agree"]
+    ]
+    lines += ["", "Beyond 2 sigma: " + ("; ".join(failed) if failed else "none") + ".", ""]
+    return lines
+
+
+def write(output: Path, quick: bool = False, **options) -> int:
+    """Run, write thermostats.json, thermostats.md and thermostats.png into ``output``; returns 0."""
+    report = run(quick, **options)
+    output.mkdir(parents=True, exist_ok=True)
+    (output / "thermostats.json").write_text(json.dumps(report, indent=2))
+    plot(report, output)
+    (output / "thermostats.md").write_text("\n".join(section(report)))
+    print(f"wrote {output / 'thermostats.json'}, thermostats.md and thermostats.png")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="NVE and NVT: splitting and thermostats vs OpenMM's integrators.")
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--output", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+    return write(args.output, args.quick)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
