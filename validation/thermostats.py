@@ -14,7 +14,8 @@ Protocol. The BCC box is equilibrated with OpenMM's ``LangevinMiddleIntegrator``
   ``blocks`` contiguous blocks (standard error of the block means); and the kinetic-energy
   distribution: its mean and variance against the canonical gamma distribution of N_f / 2 and
   scale kT, <K> = N_f kT / 2 and var K = N_f (kT)^2 / 2, as the ratios of measured to canonical
-  with block errors (the moments that a wrong thermostat, e.g. Berendsen's, gets wrong).
+  with block errors (the moments that a wrong thermostat, e.g. Berendsen's, gets wrong); the
+  variance is the block mean of the squared deviations from the whole run's mean.
 
 Verdicts: a temperature agrees with 300 K, and a mean potential energy with Verlet's at the same
 timestep, when they differ by less than twice the (combined) standard error; the RDFs agree when
@@ -138,8 +139,10 @@ def nvt_run(
         "potential_kJ_per_mol": _block_mean(np.array([r["potential"] for r in rows]), blocks),
         "kinetic_mean_ratio": _block_mean(kinetic / (0.5 * dof * kt), blocks),
     }
-    variances = np.array([chunk.var(ddof=1) for chunk in np.array_split(kinetic, blocks)]) / (0.5 * dof * kt**2)
-    result["kinetic_variance_ratio"] = (float(variances.mean()), float(variances.std(ddof=1) / np.sqrt(blocks)))
+    # Squared deviations from the run's mean, averaged per block: a block's own mean would take out the
+    # slow part of the fluctuations (K decorrelates in ~0.5 ps at 1/ps friction) and bias var K low.
+    squares = (kinetic - kinetic.mean()) ** 2 / (0.5 * dof * kt**2)
+    result["kinetic_variance_ratio"] = _block_mean(squares * len(squares) / (len(squares) - 1), blocks)
     topology = mdtraj.Topology.from_openmm(box.to_topology())
     trajectory = mdtraj.Trajectory(
         np.array(frames),
@@ -278,6 +281,13 @@ def plot(report: dict, output: Path) -> str:
     return "thermostats.png"
 
 
+def _t_coverage(dof: int) -> float:
+    """P(|t| < 2) for Student's t with ``dof`` degrees of freedom."""
+    from scipy import stats
+
+    return float(stats.t(dof).cdf(2.0) - stats.t(dof).cdf(-2.0))
+
+
 def _pm(pair) -> str:
     return f"{pair[0]:.4g} +- {pair[1]:.2g}"
 
@@ -287,6 +297,12 @@ def section(report: dict) -> list[str]:
     s = report["settings"]
     lines = [
         "### NVE: splitting, paper scheme, Verlet + SETTLE",
+        "",
+        "Sizes and lengths are parameters of `omm-axes thermostats` (this run: NVE"
+        f" {2 * s['nve_cells'] ** 3} molecules, NVT {', '.join(str(2 * c**3) for c in s['nvt_cells'])} molecules);"
+        " the full figures (2000 molecules NVE for 200 ps at 2 and 4 fs; 250 and 2000 molecules NVT at 1, 2"
+        " and 4 fs) come from `omm-axes thermostats --platform CPU --nve-cells 10 --nvt-cells 5 10 --nve-ps 200"
+        " --nvt-ps 100 --output validation/results`.",
         "",
         f"{2 * s['nve_cells'] ** 3} molecules, {report['platform']} platform, {s['nve_ps']} ps per run after"
         f" Langevin equilibration; energy sampled every {s['sample_every_steps']} steps.",
@@ -336,7 +352,17 @@ def section(report: dict) -> list[str]:
         for k, v in r["verdicts"].items()
         if not v["agree"]
     ]
-    lines += ["", "Beyond 2 sigma: " + ("; ".join(failed) if failed else "none") + ".", ""]
+    lines += [
+        "",
+        "Beyond 2 sigma: " + ("; ".join(failed) if failed else "none") + ".",
+        "",
+        f"With {report['blocks']} blocks a block error is itself uncertain by about"
+        f" {100 / np.sqrt(2 * (report['blocks'] - 1)):.0f} %, and +-2 block errors cover"
+        f" {100 * _t_coverage(report['blocks'] - 1):.0f} % of a t distribution with {report['blocks'] - 1} degrees of"
+        " freedom, so some verdicts beyond 2 sigma are expected for every contender, the reference included;"
+        " blocks shorter than the correlation time of U make the errors too small as well.",
+        "",
+    ]
     return lines
 
 

@@ -35,9 +35,10 @@ the angular momenta in the body frame. In the variables of (2) the added terms, 
     dP_bj = -gamma P_bj dt + sqrt(2 gamma m_b kT) dW,                           (3)
     dL_bk = -gamma_r L_bk dt + sqrt(2 gamma_r I_bk kT) dW     (I_bk > 0),        (4)
 
-with gamma the translational and gamma_r the rotational friction rate (1/ps; the friction
-matrix of Davidchack et al. is Gamma_k = gamma_r I_bk, diagonal in the principal frame). Each
-component is an Ornstein-Uhlenbeck process; its exact flow for a time h is
+with gamma the translational and gamma_r the rotational friction rate (1/ps). Written as a
+friction on the angular velocity, -gamma_r L_bk = -(gamma_r I_bk) omega_bk: a friction tensor
+diagonal in the principal frame with coefficients gamma_r I_bk, as in the body-frame form of
+those equations. Each component is an Ornstein-Uhlenbeck process; its exact flow for a time h is
 
     P <- c P + sqrt((1 - c^2) m kT) xi,      c = exp(-gamma h),                 (5)
     L_k <- c_r L_k + sqrt((1 - c_r^2) I_k kT) xi_k,   c_r = exp(-gamma_r h),     (6)

@@ -86,7 +86,9 @@ class _ThermostattedIntegrator(AxisIntegrator):
         seed = int(seed)
         self._requested_seed = seed
         openmm.CustomIntegrator.setRandomNumberSeed(self, seed)
-        self.setGlobalVariableByName(_SEED, float(choose_seed() if seed == 0 else seed))
+        in_use = choose_seed() if seed == 0 else seed
+        self.setGlobalVariableByName(_SEED, float(in_use))
+        self._thermostat.seed = in_use
 
     @property
     def seed_in_use(self) -> int:
