@@ -86,3 +86,29 @@ def test_bad_ensemble_options_get_one_line_errors(arguments, message, capsys):
     assert main(["run", "--steps", "5", *arguments]) == 2
     error = capsys.readouterr().err.strip()
     assert message in error and "\n" not in error and "Traceback" not in error
+
+
+@pytest.mark.parametrize("platform, thermostat", [("numpy", "langevin"), ("Reference", "csvr")])
+def test_an_interrupted_nvt_run_resumes_bit_identically(tmp_path, monkeypatch, platform, thermostat):
+    # The thermostat's draws are keyed by its seed (from --seed) and the step count, both restored,
+    # so the resumed run's energies.csv is byte for byte that of an uninterrupted run.
+    import omm_axes.app.runs as runs
+
+    arguments = ["run", "--cells", "1", "--cutoff", "0.45", "--switch-distance", "0.3", "--report-interval", "10"]
+    arguments += ["--ensemble", "nvt", "--thermostat", thermostat, "--friction", "5", "--platform", platform]
+    arguments += ["--steps", "60", "--timestep", "4"]
+    original = runs._save_checkpoint
+
+    def interrupt_after_saving(*args):
+        original(*args)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runs, "_save_checkpoint", interrupt_after_saving)
+    assert main([*arguments, "--checkpoint-interval", "30", "--output", str(tmp_path / "run")]) == 130
+    monkeypatch.setattr(runs, "_save_checkpoint", original)
+    (partial,) = tmp_path.glob("run.partial-*")
+    assert main(["run", "--resume", str(partial)]) == 0
+    assert main([*arguments, "--output", str(tmp_path / "whole")]) == 0
+    resumed, whole = (tmp_path / name / "energies.csv" for name in ("run", "whole"))
+    assert resumed.read_bytes() == whole.read_bytes()
+    assert resumed.read_text().count("\n") == 8  # header + steps 0, 10, ..., 60
