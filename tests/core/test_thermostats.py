@@ -243,18 +243,56 @@ def test_seed_zero_chooses_a_seed_and_bad_parameters_are_refused():
         AxisDynamics(_free_bodies(1).bodies, None, method="splitting", method_options={"thermostat": 3})
 
 
+def _propane_part_temperatures(thermostat, timestep, equilibration, samples, every):
+    """Translational and rotational temperatures (3N dof each) of 16 propane molecules, every ``every`` steps."""
+    dynamics = _propane_dynamics(thermostat, cells=2, seed=3, timestep=timestep)
+    dynamics.step(equilibration)
+    n, parts = dynamics.bodies.n_bodies, []
+    for _ in range(samples):
+        dynamics.step(every)
+        kinetic = dynamics.kinetic_energies()
+        parts.append([kinetic["kinetic_translational"], kinetic["kinetic_rotational"]])
+    return 2 * np.array(parts) / (3 * n * BOLTZMANN)
+
+
+def _block_means(values, blocks=20):
+    means = np.asarray(values).reshape(blocks, -1).mean(axis=1)
+    return means.mean(), means.std(ddof=1) / math.sqrt(blocks)
+
+
 def test_langevin_propane_mean_temperature_within_three_block_errors():
     # 16 propane molecules (Lennard-Jones, NumPy backend), Langevin at 300 K, gamma = 10/ps, 2 fs:
     # after 1 ps of equilibration, 2000 steps in 20 blocks of 0.2 ps (longer than the 0.05 ps
-    # relaxation time of T under this friction); the mean temperature is within 3 block errors of
-    # 300 K (the O(h^2) bias of BAOAB's kinetic temperature is far below them at 2 fs).
-    dynamics = _propane_dynamics(th.LangevinThermostat(TEMPERATURE, 10.0, seed=21), cells=2, seed=3)
-    dynamics.step(500)
-    temperatures = []
-    for _ in range(2000):
-        dynamics.step(1)
-        temperatures.append(dynamics.temperature(removed_degrees_of_freedom=0))
-    blocks = np.asarray(temperatures).reshape(20, -1).mean(axis=1)
-    error = blocks.std(ddof=1) / math.sqrt(len(blocks))
-    assert abs(blocks.mean() - TEMPERATURE) < 3 * error
+    # relaxation time of T under this friction); the mean temperature, and that of translation and
+    # of rotation each (48 dof each), are within 3 block errors of 300 K (the O(h^2) bias of BAOAB's
+    # kinetic temperature is far below them at 2 fs).
+    parts = _propane_part_temperatures(th.LangevinThermostat(TEMPERATURE, 10.0, seed=21), 0.002, 500, 2000, 1)
+    mean, error = _block_means(parts.mean(axis=1))
+    assert abs(mean - TEMPERATURE) < 3 * error
     assert error < 10.0  # the test can fail: 96 dof give block errors of a few K
+    for part in parts.T:
+        mean, error = _block_means(part)
+        assert abs(mean - TEMPERATURE) < 3 * error
+
+
+@pytest.mark.slow
+def test_long_langevin_propane_has_both_temperatures_within_three_block_errors():
+    # 160 ps at 4 fs sampled every 0.1 ps: 1600 samples in 20 blocks of 8 ps; the block errors are
+    # about 1.5 K (0.5 %, measured), so a bias of translation against rotation of 1.5 % would be seen.
+    parts = _propane_part_temperatures(th.LangevinThermostat(TEMPERATURE, 10.0, seed=8), 0.004, 2000, 1600, 25)
+    for part in parts.T:
+        mean, error = _block_means(part)
+        assert error < 3.0 and abs(mean - TEMPERATURE) < 3 * error
+
+
+@pytest.mark.slow
+def test_long_csvr_propane_holds_the_total_temperature_and_shares_it_slowly():
+    # CSVR acts on the total kinetic energy only: its mean is held (block error ~1.3 K, measured), while
+    # translation and rotation share it through the collisions alone, which on 16 molecules is slow (block
+    # errors of the parts ~6 K with 8 ps blocks, measured): each part is only checked within 3 of them.
+    parts = _propane_part_temperatures(th.CSVRThermostat(TEMPERATURE, 0.1, seed=8), 0.004, 2000, 1600, 25)
+    mean, error = _block_means(parts.mean(axis=1))
+    assert error < 3.0 and abs(mean - TEMPERATURE) < 3 * error
+    for part in parts.T:
+        mean, error = _block_means(part)
+        assert abs(mean - TEMPERATURE) < 3 * error
