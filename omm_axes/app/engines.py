@@ -54,6 +54,8 @@ __all__ = [
     "RunEngine",
     "RunModel",
     "VerletEngine",
+    "add_barostat",
+    "axis_barostat_available",
     "degrees_of_freedom",
     "dynamics_checkpoint_arrays",
     "leapfrog_start",
@@ -114,6 +116,27 @@ class Ensemble:
         if self.thermostat == "csvr":
             return AxisCSVRIntegrator(self.temperature, 1.0 / self.friction, timestep, seed=self.seed)
         return AxisLangevinIntegrator(self.temperature, self.friction, timestep, seed=self.seed)
+
+
+def axis_barostat_available() -> bool:
+    """Whether the principal-axis integrator honours a ``MonteCarloBarostat`` (it refuses the Forces it does not)."""
+    from omm_axes.openmm import integrator
+
+    return "MonteCarloBarostat" not in getattr(integrator, "_UNHONOURED_FORCES", frozenset())
+
+
+def add_barostat(system: Any, ensemble: Ensemble) -> None:
+    """Add OpenMM's ``MonteCarloBarostat`` at the ensemble's pressure (1 bar if None) and temperature (NPT only).
+
+    Every 25 steps (OpenMM's default); its seed follows the ensemble's, so a run is reproducible.
+    """
+    import openmm
+
+    if ensemble.kind != "npt":
+        return
+    barostat = openmm.MonteCarloBarostat(1.0 if ensemble.pressure is None else ensemble.pressure, ensemble.temperature)
+    barostat.setRandomNumberSeed(ensemble.seed)
+    system.addForce(barostat)
 
 
 @dataclass(frozen=True)
@@ -398,7 +421,8 @@ class AxisIntegratorEngine:
     timestep : float
         ps.
     ensemble : Ensemble, optional
-        NVT: ``AxisLangevinIntegrator`` or ``AxisCSVRIntegrator`` (``method`` must be ``"splitting"``).
+        NVT: ``AxisLangevinIntegrator`` or ``AxisCSVRIntegrator`` (``method`` must be ``"splitting"``);
+        NPT: with a ``MonteCarloBarostat`` (:func:`add_barostat`), where the integrator honours it.
     """
 
     def __init__(
@@ -420,6 +444,7 @@ class AxisIntegratorEngine:
         system, topology, positions = model.openmm_system()
         if ensemble is not None and ensemble.thermostatted:
             integrator = ensemble.axis_integrator(timestep)
+            add_barostat(system, ensemble)
         else:
             integrator = AxisIntegrator(timestep, method=method, form=form, correction=correction)
         self.simulation = make_simulation(
@@ -509,11 +534,7 @@ class VerletEngine:
                 )
             integrator = openmm.LangevinMiddleIntegrator(ensemble.temperature, ensemble.friction, timestep)
             integrator.setRandomNumberSeed(ensemble.seed)
-            if ensemble.kind == "npt":
-                pressure = 1.0 if ensemble.pressure is None else ensemble.pressure
-                barostat = openmm.MonteCarloBarostat(pressure, ensemble.temperature)
-                barostat.setRandomNumberSeed(ensemble.seed)
-                system.addForce(barostat)
+            add_barostat(system, ensemble)
         else:
             integrator = openmm.VerletIntegrator(timestep)
         integrator.setConstraintTolerance(constraint_tolerance)

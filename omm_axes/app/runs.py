@@ -42,6 +42,7 @@ from omm_axes.app.engines import (
     RunEngine,
     RunModel,
     VerletEngine,
+    axis_barostat_available,
     leapfrog_start,
 )
 from omm_axes.app.output import LOCK_FILE, OutputFolder
@@ -202,10 +203,11 @@ class PropaneRun:
                 f"--ensemble {self.ensemble} with the principal-axis integrator uses the splitting scheme's "
                 f"thermostats, not {self.integrator}: use --integrator splitting (or verlet)"
             )
-        if self.ensemble == "npt":
+        if self.ensemble == "npt" and (self.platform == "numpy" or not axis_barostat_available()):
             raise ValueError(
-                "--ensemble npt is not yet available with the principal-axis integrator (no barostat yet): "
-                "use --integrator verlet for NPT, or --ensemble nvt"
+                "--ensemble npt is not yet available with the principal-axis integrator"
+                + (" on the numpy platform" if self.platform == "numpy" else " (no barostat yet)")
+                + ": use --integrator verlet for NPT, or --ensemble nvt"
             )
 
     def validate(self) -> None:

@@ -112,3 +112,29 @@ def test_an_interrupted_nvt_run_resumes_bit_identically(tmp_path, monkeypatch, p
     resumed, whole = (tmp_path / name / "energies.csv" for name in ("run", "whole"))
     assert resumed.read_bytes() == whole.read_bytes()
     assert resumed.read_text().count("\n") == 8  # header + steps 0, 10, ..., 60
+
+
+def test_add_barostat_puts_openmm_barostat_with_the_ensemble_settings_into_npt_systems():
+    import openmm
+
+    from omm_axes.app.engines import Ensemble, add_barostat
+
+    system = openmm.System()
+    add_barostat(system, Ensemble("npt", temperature=310.0, pressure=50.0, seed=3))
+    add_barostat(system, Ensemble("nvt"))  # no barostat outside NPT
+    (barostat,) = system.getForces()
+    assert isinstance(barostat, openmm.MonteCarloBarostat)
+    assert barostat.getDefaultPressure().value_in_unit(openmm.unit.bar) == 50.0
+    assert barostat.getDefaultTemperature().value_in_unit(openmm.unit.kelvin) == 310.0
+    assert barostat.getRandomNumberSeed() == 3
+
+
+def test_principal_axis_npt_runs_where_the_integrator_honours_the_barostat():
+    from omm_axes.app.engines import axis_barostat_available
+
+    settings = PropaneRun(platform="Reference", integrator="splitting", ensemble="npt", pressure=100.0, steps=20)
+    if axis_barostat_available():
+        assert run_propane(settings).extra["temperature_mean"] > 0
+    else:
+        with pytest.raises(ValueError, match="not yet available with the principal-axis integrator"):
+            run_propane(settings)
