@@ -8,32 +8,56 @@ knows only this protocol, not the validation.
 from __future__ import annotations
 
 import argparse
+import importlib
+from functools import partial
 from pathlib import Path
 
 from omm_axes.app.cli import make_output_folder
 
-__all__ = ["compare", "paper", "thermostats", "validate"]
+__all__ = ["compare", "paper", "stability", "thermostats", "validate", "validate_water"]
 
 
 def paper(commands) -> None:
-    parser = commands.add_parser("paper", help="reproduce the paper's Tables 2 and 3 (NumPy and OpenMM Reference)")
-    parser.add_argument("--quick", action="store_true", help="every run ten times shorter")
-    parser.add_argument("--output", type=Path, default=Path("."), help="folder for paper.json and paper.md")
-    parser.set_defaults(handler=_run_paper)
+    _part(
+        commands,
+        "paper",
+        "reproduce the paper's Tables 2 and 3 (NumPy and OpenMM Reference)",
+        "every run ten times shorter",
+        "paper.json and paper.md",
+    )
 
 
 def compare(commands) -> None:
-    parser = commands.add_parser("compare", help="side by side with OpenMM's constrained Verlet")
-    parser.add_argument("--quick", action="store_true", help="16 molecules, three timesteps, short runs")
-    parser.add_argument("--output", type=Path, default=Path("."), help="folder for compare.json and figures")
-    parser.set_defaults(handler=_run_compare)
+    _part(
+        commands,
+        "compare",
+        "side by side with OpenMM's constrained Verlet",
+        "16 molecules, three timesteps, short runs",
+        "compare.json and figures",
+    )
+
+
+def stability(commands) -> None:
+    _part(
+        commands,
+        "stability",
+        "largest stable step of each scheme on propane, rigid water and flexible bonds (CPU)",
+        "a short ladder of short runs, a smaller water box",
+        "stability.json and stability.md",
+    )
 
 
 def thermostats(commands) -> None:
-    parser = commands.add_parser(
-        "thermostats", help="NVE and NVT of rigid propane: splitting, thermostats and OpenMM's constrained integrators"
+    options = ("platform", "nve_cells", "nvt_cells", "nve_ps", "nvt_ps", "nve_timesteps", "nvt_timesteps")
+    options += ("equilibration_ps", "friction")
+    parser = _part(
+        commands,
+        "thermostats",
+        "NVE and NVT of rigid propane: splitting, thermostats and OpenMM's constrained integrators",
+        "16 molecules on Reference, short runs (seconds)",
+        "thermostats.json, .md and .png",
+        options=options,
     )
-    parser.add_argument("--quick", action="store_true", help="16 molecules on Reference, short runs (seconds)")
     parser.add_argument("--platform", help="OpenMM platform (default CPU; Reference with --quick)")
     parser.add_argument("--nve-cells", type=int, help="NVE box: 2*cells^3 molecules (default 2; 10: 2000)")
     parser.add_argument("--nvt-cells", type=int, nargs="+", help="NVT boxes (default 2; 5 10: 250 and 2000)")
@@ -45,55 +69,47 @@ def thermostats(commands) -> None:
         "--equilibration-ps", type=float, help="NVT equilibration per run, ps (twice that before all; default 2)"
     )
     parser.add_argument("--friction", type=float, help="thermostat friction, 1/ps (default 1; quick 5)")
-    parser.add_argument("--output", type=Path, default=Path("."), help="folder for thermostats.json, .md and .png")
-    parser.set_defaults(handler=_run_thermostats)
 
 
 def validate(commands) -> None:
-    parser = commands.add_parser("validate", help="run paper, section 3.3, compare, equilibrium; write report.md")
-    parser.add_argument("--quick", action="store_true", help="every part in its quick form (minutes)")
+    parser = _part(
+        commands,
+        "report",
+        "run paper, section 3.3, compare, equilibrium; write report.md",
+        "every part in its quick form (minutes)",
+        "report.md and its files",
+        command="validate",
+        options=("reuse",),
+    )
     parser.add_argument("--reuse", action="store_true", help="reuse parts already in the output folder")
-    parser.add_argument("--output", type=Path, default=Path("."), help="folder for report.md and its files")
-    parser.set_defaults(handler=_run_validate)
 
 
-def _run_paper(args: argparse.Namespace) -> int:
-    from omm_axes_validation import paper as part
+def validate_water(commands) -> None:
+    parser = _part(
+        commands,
+        "water",
+        "rigid water of every openmm.app model: largest stable steps, energy, O-O RDF",
+        "30 molecules, two rungs of 40 steps",
+        "water.json and water.md",
+        command="validate-water",
+        options=("models",),
+    )
+    parser.add_argument("--models", nargs="+", help="water models (default: all that OpenMM ships)")
 
+
+def _part(
+    commands, module: str, summary: str, quick: str, outputs: str, command: str | None = None, options=()
+) -> argparse.ArgumentParser:
+    """The subparser of the validation part ``module``: --quick, --output, and a handler that calls its
+    ``write(output, quick=..., **options)``, ``options`` being further arguments the caller adds."""
+    parser = commands.add_parser(command or module, help=summary)
+    parser.add_argument("--quick", action="store_true", help=quick)
+    parser.add_argument("--output", type=Path, default=Path("."), help=f"folder for {outputs}")
+    parser.set_defaults(handler=partial(_run_part, module, tuple(options)))
+    return parser
+
+
+def _run_part(module: str, options: tuple[str, ...], args: argparse.Namespace) -> int:
+    part = importlib.import_module(f"omm_axes_validation.{module}")
     make_output_folder(args.output)
-    return part.write(args.output, quick=args.quick)
-
-
-def _run_compare(args: argparse.Namespace) -> int:
-    from omm_axes_validation import compare as part
-
-    make_output_folder(args.output)
-    return part.write(args.output, quick=args.quick)
-
-
-def _run_thermostats(args: argparse.Namespace) -> int:
-    from omm_axes_validation import thermostats as part
-
-    make_output_folder(args.output)
-    options = {
-        key: getattr(args, key)
-        for key in (
-            "platform",
-            "nve_cells",
-            "nvt_cells",
-            "nve_ps",
-            "nvt_ps",
-            "nve_timesteps",
-            "nvt_timesteps",
-            "equilibration_ps",
-            "friction",
-        )
-    }
-    return part.write(args.output, quick=args.quick, **options)
-
-
-def _run_validate(args: argparse.Namespace) -> int:
-    from omm_axes_validation import report
-
-    make_output_folder(args.output)
-    return report.write(args.output, quick=args.quick, reuse=args.reuse)
+    return part.write(args.output, quick=args.quick, **{name: getattr(args, name) for name in options})

@@ -27,7 +27,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,6 +47,7 @@ from omm_axes.app.engines import (
 )
 from omm_axes.app.output import LOCK_FILE, OutputFolder
 from omm_axes.app.trajectory import TrajectoryWriter
+from omm_axes.app.user_system import SystemBox, load_system_box, water_system_box
 from omm_axes.core.rigidbody import RigidBodySet
 from omm_axes.core.schemes import METHODS
 from omm_axes.models.propane import (
@@ -149,6 +150,12 @@ class PropaneRun:
         1/ps.
     pressure : float or None
         NPT pressure (bar); None: 1 bar.
+    system, state, pdb : str or None
+        A user's System instead of propane: ``XmlSerializer`` files of the System and the start
+        State, and optionally a PDB for the trajectory's atom names
+        (:func:`~omm_axes.app.user_system.load_system_box`). The propane options do not apply.
+    water, molecules, ion_pairs : str or None, int, int
+        A water box of this model instead of propane (:func:`~omm_axes.app.user_system.water_system_box`).
     """
 
     cells: int = 2
@@ -173,6 +180,12 @@ class PropaneRun:
     thermostat: str = "langevin"
     friction: float = 1.0
     pressure: float | None = None
+    system: str | None = None
+    state: str | None = None
+    pdb: str | None = None
+    water: str | None = None
+    molecules: int = 216
+    ion_pairs: int = 0
 
     def ensemble_settings(self) -> Ensemble:
         """The :class:`~omm_axes.app.engines.Ensemble` of the run; the thermostat's seed follows ``seed``."""
@@ -210,8 +223,23 @@ class PropaneRun:
                 + ": use --integrator verlet for NPT, or --ensemble nvt"
             )
 
+    @property
+    def user_system(self) -> bool:
+        """Whether the run is of a given System or a water box rather than propane."""
+        return self.system is not None or self.water is not None
+
     def validate(self) -> None:
         """One-line ValueErrors for settings that cannot run, before anything is built."""
+        if self.system is not None and self.water is not None:
+            raise ValueError("--system and a water box exclude each other: give one")
+        if (self.system is None) != (self.state is None):
+            raise ValueError("--system and --state go together: give the System's XML and a State's XML")
+        if self.pdb is not None and self.system is None:
+            raise ValueError("--pdb names the atoms of a --system: give --system and --state too")
+        if self.user_system and self.platform == "numpy":
+            raise ValueError(
+                "a System runs with its own forces on an OpenMM platform: give --platform CPU (or another)"
+            )
         if self.steps < 1:
             raise ValueError(f"--steps must be at least 1, got {self.steps}")
         if self.report_interval < 1:
@@ -333,7 +361,12 @@ def paper_figures(settings: PropaneRun, molecules: int) -> dict[str, Any] | None
     The protocol: the paper scheme with its correction, the Table 1 model, NVE, and the size,
     length and timesteps of one of the tables.
     """
-    if settings.integrator != "paper" or settings.correction != "paper" or settings.ensemble != "nve":
+    if (
+        settings.integrator != "paper"
+        or settings.correction != "paper"
+        or settings.ensemble != "nve"
+        or settings.user_system
+    ):
         return None
     if settings.density != PropaneModel().number_density or settings.outer_bond_length is not None:
         return None
@@ -388,9 +421,15 @@ class RunResult:
         }
 
 
-def _box(settings: PropaneRun) -> PropaneBox:
-    """The propane box of ``settings``, after checking that they can run (one-line ValueErrors)."""
+def _box(settings: PropaneRun) -> PropaneBox | SystemBox:
+    """The propane box (or System) of ``settings``, after checking that they can run (one-line ValueErrors)."""
     settings.validate()
+    if settings.system is not None and settings.state is not None:
+        return load_system_box(settings.system, settings.state, settings.pdb, settings.temperature, settings.seed)
+    if settings.water is not None:
+        return water_system_box(
+            settings.water, settings.molecules, settings.ion_pairs, settings.temperature, settings.seed
+        )
     model = PropaneModel(number_density=settings.density, outer_bond_length=settings.outer_bond_length)
     box = build_propane(settings.cells, settings.temperature, seed=settings.seed, model=model)
     half_edge = float(box.box.min()) / 2
@@ -504,10 +543,10 @@ def _keep_if_resumable(folder: OutputFolder) -> None:
 def _save_checkpoint(folder: OutputFolder, engine: RunEngine, run: dict[str, Any]) -> None:
     """Write ``checkpoint.npz`` atomically: a temporary file, flushed to disk, then renamed over the old one."""
     arrays = {f"engine_{key}": value for key, value in engine.save_checkpoint().items()}
-    arrays["run"] = np.str_(json.dumps(run))
+    arrays["run"] = np.array(json.dumps(run))
     temporary = folder.path(CHECKPOINT_FILE + ".tmp")
     with open(temporary, "wb") as stream:
-        np.savez(stream, **arrays)
+        np.savez(stream, allow_pickle=False, **arrays)
         stream.flush()
         os.fsync(stream.fileno())
     os.replace(temporary, folder.path(CHECKPOINT_FILE))
@@ -542,21 +581,41 @@ def _temperature_means(energies: dict[str, NDArray], dof: int, bodies: list, set
     return means
 
 
+@dataclass
+class _RunFiles:
+    """The open output of a run: the folder, energies.csv (a writer and its stream) and the trajectory."""
+
+    folder: OutputFolder
+    energies: csv.DictWriter
+    stream: TextIO
+    trajectory: TrajectoryWriter
+
+    def write(self, row: dict[str, float], positions: NDArray) -> None:
+        """One row of energies.csv and one trajectory frame."""
+        self.energies.writerow(row)
+        self.trajectory.write(positions)
+
+    def sizes(self) -> dict[str, int]:
+        """The bytes written so far to the trajectory and to energies.csv (flushed), for a checkpoint."""
+        self.stream.flush()
+        return {"dcd_bytes": self.trajectory.size(), "csv_bytes": os.fstat(self.stream.fileno()).st_size}
+
+
 def _run(
     settings: PropaneRun,
-    box: PropaneBox,
+    box: PropaneBox | SystemBox,
     output: OutputFolder | None,
     progress,
     notify: Callable[[str], None] | None = None,
     checkpoint: dict[str, NDArray] | None = None,
 ) -> RunResult:
-    model = propane_model(box, settings)
+    model = propane_model(box, settings) if isinstance(box, PropaneBox) else box.run_model()
     engine = make_engine(settings, model)
     resumed: list[int] = []
     run_state: dict[str, Any] = {}
     rows: list[dict[str, float]] = []
     with contextlib.ExitStack() as files:
-        trajectory = writer = energies_stream = None
+        out: _RunFiles | None = None
         if checkpoint is not None:
             run_state = json.loads(str(checkpoint["run"]))
             engine.load_checkpoint({key[7:]: value for key, value in checkpoint.items() if key.startswith("engine_")})
@@ -581,14 +640,15 @@ def _run(
             if checkpoint is not None:
                 rows = _read_rows(energies_path, run_state["csv_bytes"])
             energies_stream = files.enter_context(open(energies_path, "a" if rows else "w", newline=""))
-            writer = csv.DictWriter(energies_stream, fieldnames=ENERGY_COLUMNS)
+            out = _RunFiles(
+                output, csv.DictWriter(energies_stream, fieldnames=ENERGY_COLUMNS), energies_stream, trajectory
+            )
             if checkpoint is None:
-                writer.writeheader()
+                out.energies.writeheader()
         if checkpoint is None:
             rows = [engine.observe()]
-            if writer is not None:
-                writer.writerow(rows[0])
-                trajectory.write(engine.positions_velocities()[0])
+            if out is not None:
+                out.write(rows[0], engine.positions_velocities()[0])
         first_step = engine.step_count
         start = time.perf_counter()
         stepping = 0.0  # time in the integrator alone, without sampling and output
@@ -598,19 +658,11 @@ def _run(
             engine.step(min(settings.report_interval, settings.steps - engine.step_count))
             stepping += time.perf_counter() - begin
             rows.append(engine.observe())
-            if writer is not None:
-                writer.writerow(rows[-1])
-                trajectory.write(engine.positions_velocities()[0])
+            if out is not None:
+                out.write(rows[-1], engine.positions_velocities()[0])
                 if interval is not None and engine.step_count % interval == 0 and engine.step_count < settings.steps:
-                    energies_stream.flush()
-                    run_state = {
-                        "step": engine.step_count,
-                        "frames": len(rows),
-                        "dcd_bytes": trajectory.size(),
-                        "csv_bytes": os.fstat(energies_stream.fileno()).st_size,
-                        "resumed": resumed,
-                    }
-                    _save_checkpoint(output, engine, run_state)
+                    run_state = {"step": engine.step_count, "frames": len(rows), **out.sizes(), "resumed": resumed}
+                    _save_checkpoint(out.folder, engine, run_state)
             if progress is not None:
                 progress(engine.step_count, settings.steps)
         wall = time.perf_counter() - start

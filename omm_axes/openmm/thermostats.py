@@ -129,7 +129,7 @@ class AxisLangevinIntegrator(_ThermostattedIntegrator):
         Rotational friction gamma_r (1/ps); by default ``frictionCoeff``.
     seed : int
         Random number seed; 0 picks one at random.
-    bodies, constraint_tolerance
+    groups, constraint_tolerance
         As for :class:`~omm_axes.openmm.integrator.AxisIntegrator`.
 
     Examples
@@ -151,7 +151,7 @@ class AxisLangevinIntegrator(_ThermostattedIntegrator):
         *,
         rotational_friction: Any = None,
         seed: int = 0,
-        bodies: Any = None,
+        groups: Any = None,
         constraint_tolerance: float = 1e-10,
     ):
         thermostat = LangevinThermostat(
@@ -160,7 +160,7 @@ class AxisLangevinIntegrator(_ThermostattedIntegrator):
             None if rotational_friction is None else _rate(rotational_friction, "rotational_friction"),
             seed=1,
         )
-        super().__init__(stepSize, thermostat, seed, bodies=bodies, constraint_tolerance=constraint_tolerance)
+        super().__init__(stepSize, thermostat, seed, groups=groups, constraint_tolerance=constraint_tolerance)
         self.addGlobalVariable(self._FRICTION, thermostat.friction)
         self.addGlobalVariable(
             self._ROTATIONAL_FRICTION, -1.0 if rotational_friction is None else thermostat.rotational_rate
@@ -214,7 +214,7 @@ class AxisCSVRIntegrator(_ThermostattedIntegrator):
         Step h (ps).
     seed : int
         Random number seed; 0 picks one at random.
-    bodies, constraint_tolerance
+    groups, constraint_tolerance
         As for :class:`~omm_axes.openmm.integrator.AxisIntegrator`.
     """
 
@@ -227,7 +227,7 @@ class AxisCSVRIntegrator(_ThermostattedIntegrator):
         stepSize: Any,
         *,
         seed: int = 0,
-        bodies: Any = None,
+        groups: Any = None,
         constraint_tolerance: float = 1e-10,
     ):
         thermostat = CSVRThermostat(
@@ -235,7 +235,7 @@ class AxisCSVRIntegrator(_ThermostattedIntegrator):
             to_md(relaxationTime, "time", "relaxationTime"),
             seed=1,
         )
-        super().__init__(stepSize, thermostat, seed, bodies=bodies, constraint_tolerance=constraint_tolerance)
+        super().__init__(stepSize, thermostat, seed, groups=groups, constraint_tolerance=constraint_tolerance)
         self.addGlobalVariable(self._RELAXATION_TIME, thermostat.relaxation_time)
 
     def getRelaxationTime(self) -> unit.Quantity:

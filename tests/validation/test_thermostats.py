@@ -1,4 +1,4 @@
-"""The thermostat validation part (quick mode) writes its figures; its verdicts measure what they claim."""
+"""The thermostat validation part (from the ``validation`` run) and what its verdicts claim."""
 
 from __future__ import annotations
 
@@ -10,23 +10,34 @@ from omm_axes_validation.thermostats import NVE_INTEGRATORS, NVT_CONTENDERS, sec
 from omm_axes.app.cli import main
 
 
-def test_quick_thermostat_part_writes_nve_and_nvt_figures(tmp_path):
-    assert main(["thermostats", "--quick", "--output", str(tmp_path)]) == 0
-    report = json.loads((tmp_path / "thermostats.json").read_text())
+def test_thermostat_part_writes_nve_and_nvt_figures(validation):
+    folder = validation.folder
+    report = json.loads((folder / "thermostats.json").read_text())
+    assert report["quick"] == validation.quick
     assert {r["integrator"] for r in report["nve"]} == set(NVE_INTEGRATORS)
     assert not any(r["failed"] for r in report["nve"])  # 16 molecules at 2 and 4 fs: every scheme is stable
     splitting = [r for r in report["nve"] if r["integrator"] == "splitting"]
     # A second-order scheme: the energy fluctuation grows with dt (roughly as dt^2 from 2 to 4 fs).
     assert splitting[1]["rel_fluctuation"] > 2 * splitting[0]["rel_fluctuation"]
     assert {r["contender"] for r in report["nvt"]} == set(NVT_CONTENDERS)
-    # The quick runs are far too short for the verdicts (0.3 ps just after the lattice has melted);
-    # they only show that each contender runs near the bath and that errors come out.
+    # The quick runs are far too short for the verdicts (0.3 ps just after the lattice has melted), and
+    # the full one (16 molecules, 20 ps) only a small version; both show that each contender runs near
+    # the bath and that errors come out.
     for row in report["nvt"]:
         for key in ("temperature_translational_K", "temperature_rotational_K"):
             value, error = row[key]
             assert 100 < value < 700 and error > 0
-    assert (tmp_path / "thermostats.png").stat().st_size > 1000
-    assert "Beyond 2 sigma" in (tmp_path / "thermostats.md").read_text()
+    assert (folder / "thermostats.png").stat().st_size > 1000
+    assert "Beyond 2 sigma" in (folder / "thermostats.md").read_text()
+    assert "## 5. Thermostats and NVE" in (folder / "report.md").read_text()
+
+
+def test_thermostat_command_takes_sizes_and_lengths(tmp_path):
+    arguments = ["thermostats", "--quick", "--nve-timesteps", "3", "--nvt-timesteps", "3", "--nvt-ps", "0.06"]
+    assert main([*arguments, "--nve-ps", "0.03", "--output", str(tmp_path)]) == 0
+    report = json.loads((tmp_path / "thermostats.json").read_text())
+    assert {r["dt_fs"] for r in report["nve"] + report["nvt"]} == {3.0}
+    assert report["settings"]["nvt_ps"] == 0.06 and report["nvt"][0]["samples"] == 4  # 20 steps sampled every 5
 
 
 def _run(temperature, potential, g, spread=1.0):
