@@ -251,8 +251,11 @@ def plot(report: dict, output: Path) -> str:
         axes[0].loglog([r["dt_fs"] for r in rows], [r["rel_fluctuation"] for r in rows], "o-", label=integrator)
     axes[0].set_xlabel("timestep (fs)")
     axes[0].set_ylabel("NVE std(E) / |mean E|")
+    labelled: set[str] = set()
     for row in report["nvt"]:
         label = f"{row['contender']} {row['dt_fs']:g} fs, N = {row['molecules']}"
+        contender_label = None if row["contender"] in labelled else f"{row['contender']}, N = {row['molecules']}"
+        labelled.add(row["contender"])
         for i, key in enumerate(("temperature_translational_K", "temperature_rotational_K")):
             value, error = row[key]
             axes[1].errorbar(
@@ -262,7 +265,7 @@ def plot(report: dict, output: Path) -> str:
                 fmt="os"[i],
                 color=f"C{list(NVT_CONTENDERS).index(row['contender'])}",
                 capsize=2,
-                label=label if i == 0 else None,
+                label=contender_label if i == 0 else None,
             )
         rdf = row["rdf_C1-C1"]
         axes[2].errorbar(rdf["r_nm"], rdf["g"], yerr=rdf["g_err"], lw=0.8, capsize=1, label=label)
