@@ -148,3 +148,25 @@ def test_csvr_counts_the_degrees_of_freedom_of_the_integrator(propane):
     assert integrator.degrees_of_freedom == 6 * 16 - 3
     assert integrator._thermostat.degrees_of_freedom == 6 * 16 - 3
     assert integrator.diagnostics()["degrees_of_freedom_translational"] == 45
+
+
+def test_langevin_water_with_virtual_sites_keeps_them_in_place():
+    # TIP4P-Ew: a massless M site per molecule rides on its body under the thermostat too; after the
+    # run OpenMM's own computeVirtualSites moves nothing, and the water stays near the bath temperature
+    # (30 molecules, 177 dof with the CMMotionRemover: T fluctuates by ~10 %; the bound is generous).
+    from omm_axes.models.water import build_water_box
+
+    box = build_water_box("tip4pew", 30)
+    integrator = AxisLangevinIntegrator(300, 20, 0.002, seed=2)
+    simulation = Simulation(box.topology, box.system, integrator, REFERENCE)
+    simulation.context.setPositions(box.positions)
+    simulation.context.setVelocitiesToTemperature(300 * unit.kelvin, 1)
+    temperatures = []
+    for _ in range(10):
+        simulation.step(20)
+        temperatures.append(integrator.computeSystemTemperature().value_in_unit(unit.kelvin))
+    positions = _state(simulation)[0]
+    simulation.context.computeVirtualSites()
+    np.testing.assert_allclose(_state(simulation)[0], positions, rtol=0, atol=1e-12)
+    assert 200 < np.mean(temperatures[5:]) < 400
+    assert integrator.diagnostics()["degrees_of_freedom_rotational"] == 90
