@@ -38,6 +38,12 @@ uses ``start_substeps`` RK5 substeps of h / ``start_substeps`` per step (4: 0.52
 the paper's 0.52 fs) for ``start_intervals`` steps (2: 8 start values, the paper uses 7 + the
 initial one), then the seventh-order predictor-corrector at h.
 
+Thermostats. :class:`~omm_axes.openmm.thermostats.AxisLangevinIntegrator` and
+:class:`~omm_axes.openmm.thermostats.AxisCSVRIntegrator` are this integrator with
+``method="splitting"`` and a rigid-body thermostat in the middle of the step
+(:mod:`omm_axes.core.thermostats`); :meth:`AxisIntegrator.diagnostics` splits the temperature
+into translation and rotation.
+
 What OpenMM cannot see. The dynamics live in Python: stepping this integrator from C++ (inside a
 ``CompoundIntegrator``, or a copy made by an XML round trip) cannot work. Its OpenMM-side program
 therefore sets all velocities to 1e200, so that kinetic energies become infinite (a
