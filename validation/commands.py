@@ -14,7 +14,7 @@ from pathlib import Path
 
 from omm_axes.app.cli import make_output_folder
 
-__all__ = ["compare", "npt", "paper", "stability", "validate", "validate_water"]
+__all__ = ["compare", "npt", "paper", "stability", "thermostats", "validate", "validate_water"]
 
 
 def paper(commands) -> None:
@@ -68,6 +68,30 @@ def _run_npt(args: argparse.Namespace) -> int:
 
     make_output_folder(args.output)
     return part.write(args.output, quick=args.quick, settings=part.settings_from(args))
+
+
+def thermostats(commands) -> None:
+    options = ("platform", "nve_cells", "nvt_cells", "nve_ps", "nvt_ps", "nve_timesteps", "nvt_timesteps")
+    options += ("equilibration_ps", "friction")
+    parser = _part(
+        commands,
+        "thermostats",
+        "NVE and NVT of rigid propane: splitting, thermostats and OpenMM's constrained integrators",
+        "16 molecules on Reference, short runs (seconds)",
+        "thermostats.json, .md and .png",
+        options=options,
+    )
+    parser.add_argument("--platform", help="OpenMM platform (default CPU; Reference with --quick)")
+    parser.add_argument("--nve-cells", type=int, help="NVE box: 2*cells^3 molecules (default 2; 10: 2000)")
+    parser.add_argument("--nvt-cells", type=int, nargs="+", help="NVT boxes (default 2; 5 10: 250 and 2000)")
+    parser.add_argument("--nve-ps", type=float, help="NVE length per run, ps (default 10; quick 0.1)")
+    parser.add_argument("--nvt-ps", type=float, help="NVT production per run, ps (default 20; quick 0.3)")
+    parser.add_argument("--nve-timesteps", type=float, nargs="+", help="fs (default 2 4)")
+    parser.add_argument("--nvt-timesteps", type=float, nargs="+", help="fs (default 1 2 4; quick 2)")
+    parser.add_argument(
+        "--equilibration-ps", type=float, help="NVT equilibration per run, ps (twice that before all; default 2)"
+    )
+    parser.add_argument("--friction", type=float, help="thermostat friction, 1/ps (default 1; quick 5)")
 
 
 def validate(commands) -> None:
