@@ -77,15 +77,15 @@ def _parser() -> argparse.ArgumentParser:
         "--ensemble",
         default="nve",
         help="nve, nvt or npt (default nve); nvt: the splitting with a rigid-body thermostat, or with "
-        "--integrator verlet OpenMM's LangevinMiddleIntegrator; npt: verlet only so far (MonteCarloBarostat)",
+        "--integrator verlet OpenMM's LangevinMiddleIntegrator; npt: the same with OpenMM's MonteCarloBarostat "
+        "(not on the numpy platform)",
     )
     run.add_argument(
         "--thermostat",
-        default="langevin",
         help="langevin (friction on centre-of-mass and angular momenta) or csvr (Bussi's stochastic velocity "
         "rescaling, relaxation time 1/friction); default langevin",
     )
-    run.add_argument("--friction", type=float, default=1.0, help="thermostat friction, 1/ps (default 1)")
+    run.add_argument("--friction", type=float, help="thermostat friction, 1/ps (default 1)")
     run.add_argument("--pressure", type=float, help="npt pressure, bar (default 1)")
     run.add_argument("--form", help="lagrangian (default) or hamiltonian; not with --integrator verlet")
     run.add_argument(
@@ -265,6 +265,8 @@ def _run(args: argparse.Namespace) -> int:
         )
     if args.checkpoint_interval is not None and args.output is None:
         raise ValueError("--checkpoint-interval saves into the output folder: give --output too")
+    if args.ensemble == "nve" and (args.thermostat is not None or args.friction is not None):
+        raise ValueError("--thermostat and --friction apply to --ensemble nvt or npt: drop them, or choose one")
     platform = args.platform or ("CPU" if args.system is not None else "numpy")
     settings = PropaneRun(
         cells=args.cells,
@@ -284,8 +286,8 @@ def _run(args: argparse.Namespace) -> int:
         report_interval=args.report_interval,
         checkpoint_interval=args.checkpoint_interval,
         ensemble=args.ensemble,
-        thermostat=args.thermostat,
-        friction=args.friction,
+        thermostat=args.thermostat or "langevin",
+        friction=1.0 if args.friction is None else args.friction,
         pressure=args.pressure,
         system=None if args.system is None else str(args.system.absolute()),
         state=None if args.state is None else str(args.state.absolute()),

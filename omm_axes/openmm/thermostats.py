@@ -129,7 +129,7 @@ class AxisLangevinIntegrator(_ThermostattedIntegrator):
         Rotational friction gamma_r (1/ps); by default ``frictionCoeff``.
     seed : int
         Random number seed; 0 picks one at random.
-    groups, constraint_tolerance
+    groups, constraint_tolerance, kernels
         As for :class:`~omm_axes.openmm.integrator.AxisIntegrator`.
 
     Examples
@@ -153,6 +153,7 @@ class AxisLangevinIntegrator(_ThermostattedIntegrator):
         seed: int = 0,
         groups: Any = None,
         constraint_tolerance: float = 1e-10,
+        kernels: str = "auto",
     ):
         thermostat = LangevinThermostat(
             to_md(temperature, "temperature", "temperature"),
@@ -160,7 +161,9 @@ class AxisLangevinIntegrator(_ThermostattedIntegrator):
             None if rotational_friction is None else _rate(rotational_friction, "rotational_friction"),
             seed=1,
         )
-        super().__init__(stepSize, thermostat, seed, groups=groups, constraint_tolerance=constraint_tolerance)
+        super().__init__(
+            stepSize, thermostat, seed, groups=groups, constraint_tolerance=constraint_tolerance, kernels=kernels
+        )
         self.addGlobalVariable(self._FRICTION, thermostat.friction)
         self.addGlobalVariable(
             self._ROTATIONAL_FRICTION, -1.0 if rotational_friction is None else thermostat.rotational_rate
@@ -214,7 +217,7 @@ class AxisCSVRIntegrator(_ThermostattedIntegrator):
         Step h (ps).
     seed : int
         Random number seed; 0 picks one at random.
-    groups, constraint_tolerance
+    groups, constraint_tolerance, kernels
         As for :class:`~omm_axes.openmm.integrator.AxisIntegrator`.
     """
 
@@ -229,13 +232,16 @@ class AxisCSVRIntegrator(_ThermostattedIntegrator):
         seed: int = 0,
         groups: Any = None,
         constraint_tolerance: float = 1e-10,
+        kernels: str = "auto",
     ):
         thermostat = CSVRThermostat(
             to_md(temperature, "temperature", "temperature"),
             to_md(relaxationTime, "time", "relaxationTime"),
             seed=1,
         )
-        super().__init__(stepSize, thermostat, seed, groups=groups, constraint_tolerance=constraint_tolerance)
+        super().__init__(
+            stepSize, thermostat, seed, groups=groups, constraint_tolerance=constraint_tolerance, kernels=kernels
+        )
         self.addGlobalVariable(self._RELAXATION_TIME, thermostat.relaxation_time)
 
     def getRelaxationTime(self) -> unit.Quantity:

@@ -73,6 +73,7 @@ def test_cli_npt_with_openmm_langevin_and_barostat(capsys):
         (["--ensemble", "nvx"], "unknown ensemble 'nvx'"),
         (["--ensemble", "nvt", "--thermostat", "nose"], "unknown thermostat 'nose'"),
         (["--ensemble", "nvt", "--friction", "0"], "--friction must be positive"),
+        (["--thermostat", "csvr", "--friction", "5"], "--thermostat and --friction apply to --ensemble nvt or npt"),
         (["--ensemble", "nvt", "--integrator", "paper"], "use --integrator splitting"),
         (["--ensemble", "npt"], "--ensemble npt needs OpenMM's MonteCarloBarostat"),
         (["--pressure", "10"], "--pressure applies to --ensemble npt"),

@@ -113,6 +113,38 @@ def test_compiled_steps_agree_with_numpy_to_round_off(method, form, kinds):
         assert abs(found[key] - expected[key]) <= max(1e-14, 1e-3 * expected[key]), key
 
 
+@pytest.mark.parametrize("thermostat", ["langevin", "csvr"])
+@pytest.mark.parametrize("kinds", list(KINDS))
+def test_compiled_thermostatted_steps_agree_with_numpy_to_round_off(thermostat, kinds):
+    """The compiled stages with the thermostat's update between them are the NumPy thermostatted step."""
+    from omm_axes.core.thermostats import CSVRThermostat, LangevinThermostat
+
+    def run(implementation: str) -> AxisDynamics:
+        bodies = _bodies(KINDS[kinds])
+        positions, velocities, anchors = _start(bodies)
+        # Strong coupling (friction 20/ps, tau 0.05 ps) so that the thermostat's stage matters within the run.
+        bath = (
+            LangevinThermostat(300.0, 20.0, 5.0, seed=11)
+            if thermostat == "langevin"
+            else CSVRThermostat(300.0, 0.05, seed=11)
+        )
+        dynamics = AxisDynamics(
+            bodies, Tethers(anchors), method="splitting", method_options={"thermostat": bath}, kernels=implementation
+        )
+        dynamics.set_site_state(positions, velocities)
+        dynamics.step(STEPS)
+        return dynamics
+
+    reference, compiled = run("numpy"), run("numba")
+    assert compiled.form.force_evaluations == reference.form.force_evaluations
+    for name in ("centers", "center_velocities", "axes", "axes_velocity"):
+        expected, found = getattr(reference.state, name), getattr(compiled.state, name)
+        assert np.abs(found - expected).max() < TOLERANCE, name
+    # The bath acted: the same run without it ends elsewhere.
+    plain = _run(KINDS[kinds], "splitting", "lagrangian", "numba")
+    assert np.abs(plain.state.center_velocities - compiled.state.center_velocities).max() > 1e-3
+
+
 @pytest.mark.parametrize("form", ["lagrangian", "hamiltonian"])
 @pytest.mark.parametrize("correction", [None, "exact"])
 def test_compiled_steps_with_other_corrections_agree(correction, form):

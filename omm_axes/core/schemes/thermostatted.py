@@ -34,6 +34,10 @@ class ThermostattedSplittingScheme(SplittingScheme):
         The middle factor; read at every step, so changes to its parameters take effect at the next one.
     """
 
+    #: The compiled stages of the splitting run this scheme's step too, with the thermostat's
+    #: NumPy update of the momenta between them (:meth:`advance`).
+    compiled_kernels = True
+
     def __init__(self, timestep: float, system: SplittingSystem, thermostat: Thermostat):
         super().__init__(timestep, system)
         self.thermostat = thermostat
@@ -47,6 +51,24 @@ class ThermostattedSplittingScheme(SplittingScheme):
         """y one step ahead; without :meth:`begin_step` the draws are keyed by the steps this scheme took."""
         step = self._steps_taken if self._step_number is None else self._step_number
         self._step_number = None
+        compiled = getattr(self.system, "compiled", None)
+        if compiled is not None and self._row is not None:
+            # The same factors as thermostatted_step, each stage one compiled pass over the bodies.
+            half = 0.5 * self.timestep
+            buffers = compiled.splitting_begin(y, self._row)
+            compiled.splitting_kick(half)
+            compiled.splitting_flow(half, self._sequence)
+            momenta, angular = self.thermostat.apply(
+                buffers.momenta, buffers.angular, self.bodies, self.timestep, step
+            )
+            buffers.momenta[...] = momenta
+            buffers.angular[...] = angular
+            compiled.splitting_flow(half, self._sequence)
+            compiled.splitting_forces()
+            compiled.splitting_kick(half)
+            raw_y, self._pending_row = compiled.splitting_end()
+            self._raw = None
+            return raw_y
         raw = thermostatted_step(
             self._state(y), self.system.generalized_forces, self.bodies, self.timestep, self.thermostat, step
         )
