@@ -5,7 +5,9 @@ Runs, in order: the paper's tables (:mod:`paper`), the energy-conservation scan
 OpenMM's constrained Verlet (:mod:`compare`, which includes the equilibrium comparison of
 :mod:`equilibrium`) and the NVE and NVT comparison of the thermostats (:mod:`thermostats`), each
 writing its JSON and PNG files into the output folder;
-then writes ``report.md`` from those files, with the settings and package versions. ``--quick``
+then writes ``report.md`` from those files, with the settings and package versions, and appends
+the latest results of the parts that have commands of their own and are too long to rerun with
+every validation (``omm-axes npt``, ``stability``, ``validate-water``) where the folder has them. ``--quick``
 runs every part in its quick form, on tiny systems and short runs. A part whose results are
 already in the folder can be reused with ``--reuse``.
 
@@ -295,6 +297,19 @@ def write_report(output: Path, timings: dict) -> Path:
             "",
             *thermostat_section(json.loads((output / "thermostats.json").read_text())),
         ]
+    # Parts with commands of their own (too long for every validate run): their latest results, if present.
+    separate = (
+        ("Constant pressure", ("npt.md",), "omm-axes npt"),
+        ("Largest stable steps", ("stability.md",), "omm-axes stability"),
+        ("Water models", ("water.md", "water_216.md"), "omm-axes validate-water"),
+    )
+    number = 6
+    for title, names, command in separate:
+        found = next((output / name for name in names if (output / name).exists()), None)
+        if found is not None:
+            lines += ["", f"## {number}. {title}", "", f"From `{command}`, run on its own ({found.name}).", ""]
+            lines.append(found.read_text().strip())
+            number += 1
     path = output / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
