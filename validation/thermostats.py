@@ -281,7 +281,63 @@ def plot(report: dict, output: Path) -> str:
     figure.tight_layout()
     figure.savefig(output / "thermostats.png", dpi=120)
     plt.close(figure)
+    plot_cost(report, output)
     return "thermostats.png"
+
+
+def _ns_per_day(row: dict) -> float:
+    return row["steps_per_s"] * row["dt_fs"] * 1e-6 * 86400.0
+
+
+def plot_cost(report: dict, output: Path) -> str:
+    """What a user buys: ns/day against the NVE energy drift and against the NVT error of <U>.
+
+    The error of <U> of a run is its distance from the reference, OpenMM's Langevin at the
+    smallest timestep of the same box, with the two block errors combined as its error bar.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, 2, figsize=(10, 4))
+    largest = max((r["molecules"] for r in report["nve"]), default=0)
+    for i, integrator in enumerate(NVE_INTEGRATORS):
+        rows = [r for r in report["nve"] if r["integrator"] == integrator and not r["failed"]]
+        rows = [r for r in rows if r["molecules"] == largest]
+        axes[0].loglog([_ns_per_day(r) for r in rows], [abs(r["rel_drift_per_ns"]) for r in rows], "o-", color=f"C{i}")
+        for r in rows:
+            axes[0].annotate(f"{r['dt_fs']:g} fs", (_ns_per_day(r), abs(r["rel_drift_per_ns"])), fontsize=7)
+        axes[0].plot([], [], "o-", color=f"C{i}", label=integrator)
+    axes[0].set_xlabel("ns/day")
+    axes[0].set_ylabel("NVE |relative energy drift| per ns")
+    sizes = sorted({r["molecules"] for r in report["nvt"]})
+    size = sizes[-1] if sizes else None
+    rows = [r for r in report["nvt"] if r["molecules"] == size]
+    references = [r for r in rows if r["contender"] == "verlet-langevin"]
+    if references:
+        reference = min(references, key=lambda r: r["dt_fs"])
+        u_ref, e_ref = reference["potential_kJ_per_mol"]
+        for i, contender in enumerate(NVT_CONTENDERS):
+            mine = sorted((r for r in rows if r["contender"] == contender), key=lambda r: r["dt_fs"])
+            x = [_ns_per_day(r) for r in mine]
+            y = [abs(r["potential_kJ_per_mol"][0] - u_ref) for r in mine]
+            error = [float(np.hypot(r["potential_kJ_per_mol"][1], e_ref)) for r in mine]
+            axes[1].errorbar(x, y, yerr=error, fmt="o-", color=f"C{i}", capsize=2, label=contender)
+            for r, xi, yi in zip(mine, x, y, strict=True):
+                axes[1].annotate(f"{r['dt_fs']:g} fs", (xi, yi), fontsize=7)
+        axes[1].set_xscale("log")
+    axes[1].set_xlabel("ns/day")
+    axes[1].set_ylabel("NVT |<U> - <U>_ref| (kJ/mol)")
+    axes[1].set_title(f"ref: Verlet-Langevin at its smallest step, N = {size}", fontsize=8)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    figure.suptitle(f"Cost against accuracy, {report['platform']} platform" + (" (quick)" if report["quick"] else ""))
+    figure.tight_layout()
+    figure.savefig(output / "thermostats_cost.png", dpi=120)
+    plt.close(figure)
+    return "thermostats_cost.png"
 
 
 def _t_coverage(dof: int) -> float:
@@ -332,6 +388,11 @@ def section(report: dict) -> list[str]:
         " RDF: fraction of C1-C1 bins within 2 sigma of Verlet's.",
         "",
         "![thermostats](thermostats.png)",
+        "",
+        "What a user buys: ns/day against the NVE energy drift (largest NVE box) and against the distance of"
+        " <U> from OpenMM's Langevin at its smallest step (largest NVT box):",
+        "",
+        "![cost against accuracy](thermostats_cost.png)",
         "",
         "| contender | N | dt (fs) | T trans (K) | T rot (K) | <K> ratio | var K ratio | U (kJ/mol) | z(U) | RDF |"
         " steps/s |",
