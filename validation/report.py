@@ -308,7 +308,9 @@ def write_report(output: Path, timings: dict) -> Path:
         found = next((output / name for name in names if (output / name).exists()), None)
         if found is not None:
             lines += ["", f"## {number}. {title}", "", f"From `{command}`, run on its own ({found.name}).", ""]
-            lines.append(found.read_text().strip())
+            # Its headings go below this section's.
+            text = found.read_text().strip().splitlines()
+            lines += ["##" + line if line.startswith("#") else line for line in text]
             number += 1
     path = output / "report.md"
     path.write_text("\n".join(lines) + "\n")
