@@ -61,6 +61,7 @@ from __future__ import annotations
 import gc
 import warnings
 import weakref
+import zlib
 from collections.abc import Mapping
 from typing import Any, NoReturn
 
@@ -84,6 +85,7 @@ from omm_axes.units import BOLTZMANN, to_md
 
 __all__ = ["AxisIntegrator"]
 
+_KIND = "axes_kind"  # which integrator, with which variables, wrote the variables (always the first)
 _NATIVE = "axes_native_steps"
 _SERIAL = "axes_serial"
 _STEPS_TAKEN = "axes_steps_taken"
@@ -236,6 +238,7 @@ class AxisIntegrator(openmm.CustomIntegrator):
         super().__init__(h)
         self.setConstraintTolerance(float(constraint_tolerance))
         for name in (
+            _KIND,
             _NATIVE,
             _SERIAL,
             _STEPS_TAKEN,
@@ -409,6 +412,8 @@ class AxisIntegrator(openmm.CustomIntegrator):
         positions, velocities, state = self._read(context, self._check_buffers)
         serial = self.getGlobalVariableByName(_SERIAL)
         restoring = serial != self._serial and serial > 0
+        if restoring:
+            self._check_kind()
         if self._dynamics is None:
             self._build(context, positions.copy(), shapes_from_checkpoint=restoring)
         if restoring:
@@ -420,6 +425,24 @@ class AxisIntegrator(openmm.CustomIntegrator):
         ):
             self._project(context)
         return state.getTime().value_in_unit(unit.picosecond)  # neither restoring nor projecting changes it
+
+    def _kind_code(self) -> float:
+        """A number for this class and its global variables, so that a checkpoint of another is recognised.
+
+        The per-particle variables are left out: their first ones (the shapes and the state) sit at
+        the same place whatever the method, and a checkpoint of other settings continues from them.
+        """
+        layout = f"{type(self).__qualname__}:{self.getNumGlobalVariables()}"
+        return float(zlib.crc32(layout.encode()))
+
+    def _check_kind(self) -> None:
+        """Refuse variables (a checkpoint or state file) written by another kind of integrator."""
+        if self.getGlobalVariableByName(_KIND) != self._kind_code():
+            raise ValueError(
+                f"this checkpoint or state was saved with another kind of integrator than this {type(self).__name__} "
+                "(or another version): load it into the integrator that saved it, or take only positions and "
+                "velocities from a state file with context.setState"
+            )
 
     def _project(self, context: openmm.Context) -> None:
         """Make the Context's state rigid with OpenMM's solver, then project it onto rigid motion."""
@@ -531,6 +554,7 @@ class AxisIntegrator(openmm.CustomIntegrator):
         context.setTime(time)
         context.setStepCount(step_count)
         self._store(context)
+        self.setGlobalVariableByName(_KIND, self._kind_code())
         self._serial = (self._serial or 0.0) + 1.0
         self.setGlobalVariableByName(_SERIAL, self._serial)
         if self._exact_round_trip:

@@ -122,6 +122,27 @@ def test_checkpoint_continues_bit_identically_with_a_random_seed(propane, kind, 
         np.testing.assert_array_equal(got, want)
 
 
+@pytest.mark.parametrize(
+    "saver, loader",
+    [
+        (lambda: omm_axes.AxisIntegrator(0.004, method="splitting"), lambda: AxisLangevinIntegrator(300, 5, 0.004)),
+        (lambda: AxisLangevinIntegrator(300, 5, 0.004), lambda: AxisCSVRIntegrator(300, 0.05, 0.004)),
+        (lambda: AxisCSVRIntegrator(300, 0.05, 0.004), lambda: omm_axes.AxisIntegrator(0.004, method="splitting")),
+    ],
+)
+def test_a_checkpoint_of_another_kind_of_integrator_is_refused_in_one_line(propane, saver, loader):
+    # OpenMM restores the integrator's variables by position: another class's variables would be
+    # read as this one's (zeros where shapes belong), so the load is refused, naming the fix.
+    first = _simulation(propane, saver())
+    first.step(3)
+    checkpoint = first.context.createCheckpoint()
+    other = _simulation(propane, loader())
+    other.context.loadCheckpoint(checkpoint)
+    with pytest.raises(ValueError, match="saved with another kind of integrator") as error:
+        other.step(1)
+    assert "\n" not in str(error.value)
+
+
 def test_set_temperature_takes_effect(propane):
     # CSVR with tau = 0.02 ps: after setTemperature(500 K) the mean over 0.8 ps (40 tau) is near 500 K.
     # 96 dof: relative fluctuation sqrt(2/96) = 14%, ~20 independent samples, standard error ~3%:
