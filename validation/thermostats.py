@@ -48,8 +48,11 @@ TEMPERATURE = 300.0
 CUTOFF, SWITCH = 0.9, 0.6
 NVE_INTEGRATORS = ("splitting", "paper", "verlet")
 #: NVT contenders: name -> (integrator, thermostat).
-NVT_CONTENDERS = {"axis-langevin": ("splitting", "langevin"), "axis-csvr": ("splitting", "csvr"),
-                  "verlet-langevin": ("verlet", "langevin")}  # fmt: skip
+NVT_CONTENDERS = {
+    "axis-langevin": ("splitting", "langevin"),
+    "axis-csvr": ("splitting", "csvr"),
+    "verlet-langevin": ("verlet", "langevin"),
+}
 
 
 def _settings(box: PropaneBox, platform: str, integrator: str, dt_fs: float, **changes) -> PropaneRun:
@@ -226,8 +229,9 @@ def run(
     ]
     report["nvt"] = []
     for cells in nvt_cells:
-        box = equilibrate(build_propane(cells, TEMPERATURE, seed=0), TEMPERATURE, 2 * equilibration_ps, platform,
-                          CUTOFF, SWITCH)  # fmt: skip
+        box = equilibrate(
+            build_propane(cells, TEMPERATURE, seed=0), TEMPERATURE, 2 * equilibration_ps, platform, CUTOFF, SWITCH
+        )
         for dt in nvt_timesteps:
             runs = {
                 name: nvt_run(box, name, dt, nvt_ps, equilibration_ps, platform, every, blocks, friction)

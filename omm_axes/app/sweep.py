@@ -566,7 +566,7 @@ def _stale_partials(tasks_folder: Path) -> None:
     for partial in tasks_folder.glob("*.partial-*"):
         lock = partial / LOCK_FILE
         try:
-            stream = open(lock)  # noqa: SIM115 - closed below
+            stream = open(lock)  # closed by the with block below
         except OSError:
             shutil.rmtree(partial, ignore_errors=True)  # stopped before it took its lock
             continue

@@ -121,9 +121,9 @@ REFUSED_FORCES: dict[str, str] = {
 class GlobalVariables(Protocol):
     """Where an action keeps its state: a CustomIntegrator's global variables (OpenMM's names)."""
 
-    def getGlobalVariableByName(self, name: str) -> float: ...  # noqa: N802 (OpenMM's protocol)
+    def getGlobalVariableByName(self, name: str) -> float: ...  # OpenMM's name
 
-    def setGlobalVariableByName(self, name: str, value: float) -> None: ...  # noqa: N802
+    def setGlobalVariableByName(self, name: str, value: float) -> None: ...  # OpenMM's name
 
 
 class BetweenStepAction(Protocol):

@@ -70,10 +70,17 @@ def test_section_reports_failed_runs():
     report = {
         "platform": "Reference",
         "blocks": 3,
-        "settings": {"nve_cells": 2, "nvt_cells": [2], "nve_ps": 1.0, "sample_every_steps": 5, "nvt_ps": 1.0,
-                     "nvt_equilibration_ps": 0.1, "friction_per_ps": 1.0},
+        "settings": {
+            "nve_cells": 2,
+            "nvt_cells": [2],
+            "nve_ps": 1.0,
+            "sample_every_steps": 5,
+            "nvt_ps": 1.0,
+            "nvt_equilibration_ps": 0.1,
+            "friction_per_ps": 1.0,
+        },
         "nve": [{"integrator": "paper", "dt_fs": 8.0, "failed": True, "error": "the integration diverged"}],
         "nvt": [],
-    }  # fmt: skip
+    }
     text = "\n".join(section(report))
     assert "| paper | 8.0 | failed: the integration diverged" in text and "Beyond 2 sigma: none" in text

@@ -207,9 +207,16 @@ class CompiledForm:
             )
         else:
             k.hamiltonian_derivative(
-                y, site_forces, self.coordinates, self.site_start, self.masses, self.lambdas, self.n_axes,
-                self.weights, out,
-            )  # fmt: skip
+                y,
+                site_forces,
+                self.coordinates,
+                self.site_start,
+                self.masses,
+                self.lambdas,
+                self.n_axes,
+                self.weights,
+                out,
+            )
 
     # -- the paper scheme --------------------------------------------------------------------------
 
@@ -279,9 +286,17 @@ class CompiledForm:
         """The free flow for ``duration`` (ps): translation and the rotor flows of ``sequence`` (axis, fraction)."""
         s = self.splitting
         self._k.rotor_translation_flow(
-            s.centers, s.momenta, s.axes, s.angular, self.masses, self.inertia, self.lambdas, self.n_axes, sequence,
+            s.centers,
+            s.momenta,
+            s.axes,
+            s.angular,
+            self.masses,
+            self.inertia,
+            self.lambdas,
+            self.n_axes,
+            sequence,
             duration,
-        )  # fmt: skip
+        )
 
     def splitting_forces(self) -> None:
         """The generalized forces at the buffers' (R, U): sites, one force evaluation, (3.8)."""
@@ -297,9 +312,18 @@ class CompiledForm:
         raw = np.empty(24 * self.n_bodies)
         new_row = np.empty(24 * self.n_bodies)
         self._k.splitting_output(
-            s.centers, s.momenta, s.axes, s.angular, s.center_forces, s.axis_forces, self.masses, self.inertia,
-            self.n_axes, raw, new_row,
-        )  # fmt: skip
+            s.centers,
+            s.momenta,
+            s.axes,
+            s.angular,
+            s.center_forces,
+            s.axis_forces,
+            self.masses,
+            self.inertia,
+            self.n_axes,
+            raw,
+            new_row,
+        )
         return raw, new_row
 
     def splitting_step(
