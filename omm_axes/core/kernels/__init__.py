@@ -27,6 +27,7 @@ scheme does per step runs compiled.
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -327,18 +328,28 @@ class CompiledForm:
         return raw, new_row
 
     def splitting_step(
-        self, y: NDArray, row: NDArray, timestep: float, sequence: NDArray
+        self,
+        y: NDArray,
+        row: NDArray,
+        timestep: float,
+        sequence: NDArray,
+        middle: Callable[[SplittingBuffers], None] | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """K(h/2) D(h) K(h/2) from the corrected y and the history row; returns (raw y, new row).
 
-        Each stage is one compiled pass on :attr:`splitting` (a :class:`SplittingBuffers`); a scheme
-        with more stages (a thermostat's momentum update between the kicks) composes the same calls
-        with its own NumPy update of ``splitting.momenta`` and ``splitting.angular`` in between.
+        Each stage is one compiled pass on :attr:`splitting` (a :class:`SplittingBuffers`). With
+        ``middle`` (a thermostat's update of ``momenta`` and ``angular`` in place), the free flow is
+        split around it: K(h/2) D(h/2) middle D(h/2) K(h/2).
         """
         half = 0.5 * timestep
-        self.splitting_begin(y, row)
+        buffers = self.splitting_begin(y, row)
         self.splitting_kick(half)
-        self.splitting_flow(timestep, sequence)
+        if middle is None:
+            self.splitting_flow(timestep, sequence)
+        else:
+            self.splitting_flow(half, sequence)
+            middle(buffers)
+            self.splitting_flow(half, sequence)
         self.splitting_forces()
         self.splitting_kick(half)
         return self.splitting_end()

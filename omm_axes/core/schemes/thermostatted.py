@@ -54,19 +54,14 @@ class ThermostattedSplittingScheme(SplittingScheme):
         compiled = getattr(self.system, "compiled", None)
         if compiled is not None and self._row is not None:
             # The same factors as thermostatted_step, each stage one compiled pass over the bodies.
-            half = 0.5 * self.timestep
-            buffers = compiled.splitting_begin(y, self._row)
-            compiled.splitting_kick(half)
-            compiled.splitting_flow(half, self._sequence)
-            momenta, angular = self.thermostat.apply(
-                buffers.momenta, buffers.angular, self.bodies, self.timestep, step
-            )
-            buffers.momenta[...] = momenta
-            buffers.angular[...] = angular
-            compiled.splitting_flow(half, self._sequence)
-            compiled.splitting_forces()
-            compiled.splitting_kick(half)
-            raw_y, self._pending_row = compiled.splitting_end()
+            def middle(buffers) -> None:
+                momenta, angular = self.thermostat.apply(
+                    buffers.momenta, buffers.angular, self.bodies, self.timestep, step
+                )
+                buffers.momenta[...] = momenta
+                buffers.angular[...] = angular
+
+            raw_y, self._pending_row = compiled.splitting_step(y, self._row, self.timestep, self._sequence, middle)
             self._raw = None
             return raw_y
         raw = thermostatted_step(
