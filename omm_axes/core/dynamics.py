@@ -538,10 +538,13 @@ class AxisDynamics:
     def remove_center_of_mass_motion(self) -> NDArray[np.float64]:
         """Subtract the centre-of-mass velocity sum_b m_b R-dot_b / M from every body (see :meth:`boost`).
 
-        Afterwards the total linear momentum is zero to round-off; the rotations are untouched.
+        R-dot are the :meth:`reported_velocities` (the half-step ones of a thermostatted splitting,
+        whose total momentum differs from the boundary's by (h/2) sum_b F_R,b): afterwards the total
+        momentum of what is reported is zero to round-off; the rotations are untouched.
         Returns the velocity removed (3,) nm/ps.
         """
-        velocity = self.linear_momentum() / self.bodies.masses.sum()
+        center_velocities, _ = self.reported_velocities()
+        velocity = self.bodies.masses @ center_velocities / self.bodies.masses.sum()
         self.boost(-velocity)
         return velocity
 
@@ -621,7 +624,58 @@ class AxisDynamics:
 
     def kinetic_energies(self) -> dict[str, float]:
         """Kinetic energy (3.6), translational, rotational and their sum, kJ/mol; no force evaluation."""
-        center_velocities, axes_velocity = self.form.velocities(self._y)
+        return self._kinetic_energies(*self.form.velocities(self._y))
+
+    @property
+    def reports_half_step(self) -> bool:
+        """Whether the scheme reports half-step velocities (:mod:`omm_axes.core.schemes.thermostatted`, eq. (1))."""
+        return callable(getattr(self._method, "half_step_velocities", None))
+
+    def reported_velocities(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(R-dot (n_bodies, 3) nm/ps, u_k-dot (n_bodies, 3, 3) 1/ps) that the dynamics reports.
+
+        The half-step velocities (1) of :mod:`omm_axes.core.schemes.thermostatted` for a thermostatted
+        splitting (from the forces at the stored positions, which the scheme keeps: evaluated once if it
+        has none yet), the stored state's velocities for every other scheme. The stored state is not changed.
+        """
+        half_step = getattr(self._method, "half_step_velocities", None)
+        if half_step is None:
+            return self.form.velocities(self._y)
+        return half_step(self._y)
+
+    def reported_site_velocities(self) -> NDArray[np.float64]:
+        """Site velocities v_i = R-dot + sum_k x_ik u_k-dot of :meth:`reported_velocities`, shape (n_sites, 3), nm/ps."""
+        if not self.reports_half_step:
+            return self.site_velocities()
+        center_velocities, axes_velocity = self.reported_velocities()
+        if self.form.compiled is not None:
+            return self.form.compiled.site_velocities(center_velocities, axes_velocity)
+        return self.bodies.site_velocities(center_velocities, axes_velocity)
+
+    def reported_kinetic_energies(self) -> dict[str, float]:
+        """:meth:`kinetic_energies` of :meth:`reported_velocities` (kJ/mol)."""
+        if not self.reports_half_step:
+            return self.kinetic_energies()
+        center_velocities, axes_velocity = self.reported_velocities()
+        return self._kinetic_energies(center_velocities, axes_velocity)
+
+    def take_half_step_velocities(self) -> None:
+        """Read the stored velocities as half-step ones (1) and make the stored state the step boundary's.
+
+        For a thermostatted splitting only (:attr:`reports_half_step`), between steps: the boundary
+        momenta become P = P' + (h/2) F_R and L_k = L'_k + (h/2) u_k.tau at the stored positions
+        (one force evaluation if the scheme has no forces yet, which its next step then uses).
+        Positions, time and step count are kept.
+        """
+        take = getattr(self._method, "take_half_step_velocities", None)
+        if take is None:
+            raise ValueError(f"the {self.method} scheme reports the velocities of its state, not half-step ones")
+        y = self._y.copy()
+        take(y)
+        self._y = y
+        self._version += 1
+
+    def _kinetic_energies(self, center_velocities: NDArray, axes_velocity: NDArray) -> dict[str, float]:
         translational = float(eq.translational_kinetic_energy(self.bodies.masses, center_velocities).sum())
         rotational = float(eq.rotational_kinetic_energy(axes_velocity, self.bodies.lambdas).sum())
         return {

@@ -457,6 +457,8 @@ class AxisIntegrator(openmm.CustomIntegrator):
         dynamics, found = self._engine()
         order = found.order
         dynamics.set_site_state(positions[order], velocities[order])
+        if dynamics.reports_half_step:
+            dynamics.take_half_step_velocities()  # velocities handed in are half-step ones, as reported
         dynamics.time = state.getTime().value_in_unit(unit.picosecond)
         dynamics.step_count = context.getStepCount()
         # The Context shows the rigid start at once (reporters, getState before the first step).
@@ -542,13 +544,13 @@ class AxisIntegrator(openmm.CustomIntegrator):
     def _write(self, context: openmm.Context, time: float, step_count: int) -> None:
         dynamics, found = self._engine()
         if found.identity_order:
-            positions, velocities = dynamics.site_positions(), dynamics.site_velocities()
+            positions, velocities = dynamics.site_positions(), dynamics.reported_site_velocities()
         else:
             order = found.order
             positions = np.empty((order.size, 3))
             velocities = np.empty((order.size, 3))
             positions[order] = dynamics.site_positions()
-            velocities[order] = dynamics.site_velocities()
+            velocities[order] = dynamics.reported_site_velocities()
         context.setPositions(positions)
         context.setVelocities(velocities)
         context.setTime(time)
@@ -587,6 +589,7 @@ class AxisIntegrator(openmm.CustomIntegrator):
                 dynamics.step(substeps)
                 time += h
                 step_count += 1
+                self._after_step(step_count)
         except IntegrationError as error:
             dynamics.step_count = step_count
             self._write(context, dynamics.time, step_count)
@@ -599,6 +602,9 @@ class AxisIntegrator(openmm.CustomIntegrator):
             raise
         dynamics.time, dynamics.step_count = time, step_count
         self._write(context, time, step_count)
+
+    def _after_step(self, step_count: int) -> None:
+        """Called after every step with the step count reached (a monitor's hook); nothing here."""
 
     def computeSystemTemperature(self) -> unit.Quantity:  # OpenMM's name (its reporters call it)
         """Instantaneous temperature with the rigid bodies' degrees of freedom (used by StateDataReporter)."""
@@ -624,10 +630,32 @@ class AxisIntegrator(openmm.CustomIntegrator):
         dynamics = self.dynamics
         return dynamics.bodies.degrees_of_freedom - self._engine()[1].removed_degrees_of_freedom
 
+    def _part_degrees_of_freedom(self) -> dict[str, int]:
+        """Degrees of freedom of translation (3 per body, minus 3 with a CMMotionRemover) and rotation."""
+        dynamics, found = self._engine()
+        n_bodies = dynamics.bodies.n_bodies
+        return {
+            "translational": 3 * n_bodies - found.removed_degrees_of_freedom,
+            "rotational": dynamics.bodies.degrees_of_freedom - 3 * n_bodies,
+        }
+
+    def _temperatures(self, kinetic: Mapping[str, float]) -> dict[str, float]:
+        """2 K / (n k_B) of the whole and of each part (K; NaN for a part without degrees of freedom)."""
+        result = {"temperature": 2.0 * kinetic["kinetic"] / (self.degrees_of_freedom * BOLTZMANN)}
+        for part, dof in self._part_degrees_of_freedom().items():
+            result[f"temperature_{part}"] = (
+                2.0 * kinetic[f"kinetic_{part}"] / (dof * BOLTZMANN) if dof > 0 else float("nan")
+            )
+        return result
+
     def kinetic_energies(self) -> dict[str, float]:
-        """Translational, rotational and total kinetic energy of the bodies (kJ/mol)."""
+        """Translational, rotational and total kinetic energy of the velocities in the Context (kJ/mol).
+
+        Those of :meth:`~omm_axes.core.dynamics.AxisDynamics.reported_velocities`: the state's for
+        the NVE schemes, the half-step ones for the thermostatted integrators.
+        """
         self._synchronize(self._context())
-        return self._engine()[0].kinetic_energies()
+        return self._engine()[0].reported_kinetic_energies()
 
     def diagnostics(self) -> dict[str, Any]:
         """Constraint deviation (stored and before the correction), kinetic energy split, temperatures, counters.
@@ -637,24 +665,25 @@ class AxisIntegrator(openmm.CustomIntegrator):
         part with its own count ``degrees_of_freedom_translational`` (3 per body, minus 3 with a
         ``CMMotionRemover``) and ``degrees_of_freedom_rotational`` (3 per non-linear body, 2 per
         linear one); ``temperature`` is that of the whole (:meth:`computeSystemTemperature`).
+        All are of the velocities in the Context (:meth:`kinetic_energies`); where those are
+        half-step ones (the thermostatted integrators), ``temperature_boundary``,
+        ``temperature_boundary_translational`` and ``temperature_boundary_rotational`` are the same of
+        the step-boundary momenta, which read low by O((omega h)^2).
         With a MonteCarloBarostat also its attempts, acceptances and volume scale (nm^3).
         """
         self._synchronize(self._context())
         dynamics, found = self._engine()
         result: dict[str, Any] = dict(dynamics.diagnostics())
-        kinetic = dynamics.kinetic_energies()
+        kinetic = dynamics.reported_kinetic_energies()
         result.update(kinetic)
-        result["temperature"] = self.computeSystemTemperature().value_in_unit(unit.kelvin)
-        n_bodies = dynamics.bodies.n_bodies
-        counts = {
-            "translational": 3 * n_bodies - found.removed_degrees_of_freedom,
-            "rotational": dynamics.bodies.degrees_of_freedom - 3 * n_bodies,
-        }
-        for part, dof in counts.items():
-            result[f"degrees_of_freedom_{part}"] = dof
-            result[f"temperature_{part}"] = (
-                2.0 * kinetic[f"kinetic_{part}"] / (dof * BOLTZMANN) if dof > 0 else float("nan")
-            )
+        temperatures = self._temperatures(kinetic)
+        result["temperature"] = temperatures["temperature"]
+        for part in ("translational", "rotational"):
+            result[f"degrees_of_freedom_{part}"] = self._part_degrees_of_freedom()[part]
+            result[f"temperature_{part}"] = temperatures[f"temperature_{part}"]
+        if dynamics.reports_half_step:
+            for name, value in self._temperatures(dynamics.kinetic_energies()).items():
+                result[name.replace("temperature", "temperature_boundary")] = value
         for action in self._between_steps:
             if isinstance(action, MonteCarloVolumeMove):
                 result.update(action.statistics())

@@ -103,6 +103,18 @@ class SplittingScheme:
         """Size of the step the next ``advance`` will take (ps)."""
         return self.timestep
 
+    def _frames(self, axes: NDArray) -> NDArray:
+        """The axes a step uses: ``axes`` itself, or a copy with each linear body's frame completed from u_1 alone."""
+        linear = self._linear
+        if not linear.any():
+            return axes
+        frames = np.zeros((int(linear.sum()), 3, 3))
+        frames[:, 0] = axes[linear, 0]
+        complete_axes(frames, np.ones(len(frames), dtype=int), in_place=True)
+        axes = axes.copy()
+        axes[linear] = frames
+        return axes
+
     def _state(self, y: NDArray) -> sp.SplittingState:
         """The state at y: from y and the history row, or from y alone (one force evaluation) without one.
 
@@ -111,12 +123,7 @@ class SplittingScheme:
         """
         centers, center_velocities, axes, axes_velocity = self.system.unpack(y)
         linear = self._linear
-        if linear.any():
-            frames = np.zeros((int(linear.sum()), 3, 3))
-            frames[:, 0] = axes[linear, 0]
-            complete_axes(frames, np.ones(len(frames), dtype=int), in_place=True)
-            axes = axes.copy()
-            axes[linear] = frames
+        axes = self._frames(axes)
         if self._row is None:
             return sp.initial_state(
                 self.bodies, centers, center_velocities, axes, axes_velocity, self.system.generalized_forces
