@@ -20,7 +20,7 @@ def __getattr__(name: str):
         from omm_axes.openmm.integrator import AxisIntegrator
 
         return AxisIntegrator
-    if name in ("AxisLangevinIntegrator", "AxisCSVRIntegrator"):
+    if name in ("AxisLangevinIntegrator", "AxisCSVRIntegrator", "StepSizeWarning"):
         from omm_axes.openmm import thermostats
 
         return getattr(thermostats, name)
@@ -42,4 +42,5 @@ __all__ = [
     "RigidBody",
     "RigidBodySet",
     "RigidState",
+    "StepSizeWarning",
 ]

@@ -6,7 +6,7 @@ Importing this subpackage imports OpenMM; the core (:mod:`omm_axes.core`) never 
 from omm_axes.core.dynamics import IntegrationError
 from omm_axes.openmm.integrator import AxisIntegrationError, AxisIntegrator
 from omm_axes.openmm.state import load_state
-from omm_axes.openmm.thermostats import AxisCSVRIntegrator, AxisLangevinIntegrator
+from omm_axes.openmm.thermostats import AxisCSVRIntegrator, AxisLangevinIntegrator, StepSizeWarning
 
 __all__ = [
     "AxisCSVRIntegrator",
@@ -14,5 +14,6 @@ __all__ = [
     "AxisIntegrator",
     "AxisLangevinIntegrator",
     "IntegrationError",
+    "StepSizeWarning",
     "load_state",
 ]

@@ -16,6 +16,32 @@ so a checkpoint continues bit-identically on Reference without any generator sta
 the seed as given, the one in use is kept in the integrator (and its checkpoints).
 ``setTemperature`` and the other setters take effect at the next ``step``.
 
+What is reported. The Context's velocities (so ``getState``, ``StateDataReporter``, OpenMM's
+kinetic energy), :meth:`computeSystemTemperature` and :meth:`diagnostics` are those of the
+half-step momenta P' = P - (h/2) F_R, L'_k = L_k - (h/2) u_k.tau at the step's positions
+(:mod:`omm_axes.core.schemes.thermostatted`, eq. (1)), as ``LangevinMiddleIntegrator`` reports
+its half-step velocities: Maxwell-distributed at any stable step for a harmonic system, where the
+step-boundary momenta read low by (omega h)^2 / 4 (``diagnostics()`` gives both). The integrator
+keeps its own boundary state; velocities handed in (``setVelocities``,
+``setVelocitiesToTemperature``, a foreign State) are taken as half-step ones. A
+``CMMotionRemover`` zeroes the total momentum of the reported velocities; a
+``MonteCarloBarostat`` keeps the boundary momenta.
+
+A step too large. The relative difference of the two, delta = 1 - T_boundary / T_half, is for a
+harmonic mode (omega h)^2 / 4 exactly, so over the kinetic degrees of freedom of translation or of
+rotation it measures an effective (omega h)^2 = 4 delta, the mean square frequency of the motion
+times h^2 (112/ps for TIP4P-Ew's librations, measured at 1-8 fs). Every
+:data:`MONITOR_INTERVAL` steps the integrator adds both kinetic energies to running sums; once
+:data:`MONITOR_SAMPLES` are in, it warns once (:class:`StepSizeWarning`) when either part's
+effective omega h = 2 sqrt(delta) exceeds :data:`OMEGA_H_WARNING` = 0.8 by more than three standard
+errors. 0.8 is TIP4P-Ew's rotational omega h at 7 fs, the largest step at which Davidchack,
+Ouldridge & Tretyakov (2015) find accurate averages for rigid TIP4P with Langevin integrators of
+this order, and 40 % of the harmonic stability bound omega h = 2: the top of a vibrational band
+lies near 1.7 times its root-mean-square frequency (water's librations: about 190/ps against
+112/ps), so the fastest modes are then near 70 % of their bound, the fraction at which they find
+the averages cease to be accurate.
+``diagnostics()`` gives the running ``omega_h_translational`` and ``omega_h_rotational``.
+
 The stochastic velocity rescaling counts the degrees of freedom as
 :attr:`AxisIntegrator.degrees_of_freedom` does (6 per non-linear body, 5 per linear, 3 per free
 particle, minus 3 with a ``CMMotionRemover``).
@@ -23,8 +49,11 @@ particle, minus 3 with a ``CMMotionRemover``).
 
 from __future__ import annotations
 
+import math
+import warnings
 from typing import Any
 
+import numpy as np
 import openmm
 import openmm.unit as unit
 
@@ -32,7 +61,25 @@ from omm_axes.core.thermostats import CSVRThermostat, LangevinThermostat, choose
 from omm_axes.openmm.integrator import AxisIntegrator
 from omm_axes.units import to_md
 
-__all__ = ["AxisCSVRIntegrator", "AxisLangevinIntegrator"]
+__all__ = [
+    "MONITOR_INTERVAL",
+    "MONITOR_SAMPLES",
+    "OMEGA_H_WARNING",
+    "AxisCSVRIntegrator",
+    "AxisLangevinIntegrator",
+    "StepSizeWarning",
+]
+
+#: Steps between two samples of the step-size monitor (module docstring).
+MONITOR_INTERVAL = 10
+#: Samples the monitor takes before it may warn.
+MONITOR_SAMPLES = 20
+#: Effective omega h above which the monitor warns.
+OMEGA_H_WARNING = 0.8
+
+
+class StepSizeWarning(UserWarning):
+    """The step is too large for accurate thermodynamics of this system (module docstring)."""
 
 _SEED = "axes_random_seed"  # the seed in use (never 0)
 _TEMPERATURE = "axes_temperature"  # K
@@ -63,6 +110,12 @@ class _ThermostattedIntegrator(AxisIntegrator):
         self.addGlobalVariable(_SEED, float(thermostat.seed))
         self.addGlobalVariable(_TEMPERATURE, thermostat.temperature)
         self.setRandomNumberSeed(seed)
+        # Per part (translation, rotation): sums of the half-step and the boundary kinetic energies, of the
+        # per-sample delta and of its square.
+        self._monitor = np.zeros((4, 2))
+        self._monitor_samples = 0
+        self._monitor_timestep = 0.0
+        self._warned = False
 
     # -- OpenMM's thermostat protocol ---------------------------------------------------------------
 
@@ -106,6 +159,64 @@ class _ThermostattedIntegrator(AxisIntegrator):
         """Advance ``steps`` steps with the thermostat's current parameters."""
         self._pull_parameters()
         super().step(steps)
+
+    # -- the step-size monitor (module docstring) -------------------------------------------------------
+
+    def _after_step(self, step_count: int) -> None:
+        if step_count % MONITOR_INTERVAL:
+            return
+        dynamics = self.dynamics
+        if dynamics.timestep != self._monitor_timestep:  # a new step size starts the sums again
+            self._monitor[...] = 0.0
+            self._monitor_samples = 0
+            self._monitor_timestep = dynamics.timestep
+        half, boundary = dynamics.reported_kinetic_energies(), dynamics.kinetic_energies()
+        parts = ("kinetic_translational", "kinetic_rotational")
+        half_values = np.array([half[part] for part in parts])
+        boundary_values = np.array([boundary[part] for part in parts])
+        delta = np.divide(boundary_values, half_values, out=np.ones(2), where=half_values > 0)
+        self._monitor += np.array([half_values, boundary_values, 1.0 - delta, (1.0 - delta) ** 2])
+        self._monitor_samples += 1
+        if self._warned or self._monitor_samples < MONITOR_SAMPLES:
+            return
+        omega_h, error = self._omega_h()
+        exceeded = omega_h - 3.0 * error > OMEGA_H_WARNING
+        if exceeded.any():
+            self._warned = True
+            part = ("translational", "rotational")[int(np.argmax(omega_h - OMEGA_H_WARNING))]
+            k = parts.index(f"kinetic_{part}")
+            h_fs = 1000 * self.getStepSize().value_in_unit(unit.picosecond)
+            warnings.warn(
+                f"{type(self).__name__} at {h_fs:g} fs: the {part} kinetic temperature of the step boundary is "
+                f"{100 * (1 - self._monitor[1, k] / self._monitor[0, k]):.0f} % below the half-step one, an "
+                f"effective omega h of {omega_h[k]:.2f} > {OMEGA_H_WARNING}: the step is too large for accurate "
+                f"thermodynamics of this system; use at most {h_fs * OMEGA_H_WARNING / omega_h[k]:.1f} fs",
+                StepSizeWarning,
+                stacklevel=4,
+            )
+
+    def _omega_h(self) -> tuple[np.ndarray, np.ndarray]:
+        """Effective omega h = 2 sqrt(1 - sum K_boundary / sum K_half) of translation and rotation, and its error.
+
+        The error is that of 2 sqrt(delta), d(delta) / sqrt(delta), with d(delta) the standard
+        deviation of the per-sample delta over sqrt(samples) (samples MONITOR_INTERVAL steps apart
+        are nearly independent in a liquid; the error guards small systems against false alarms).
+        """
+        n = max(self._monitor_samples, 1)
+        total_half, total_boundary, total_delta, squares = self._monitor
+        delta = np.clip(1.0 - np.divide(total_boundary, total_half, out=np.ones(2), where=total_half > 0), 0, None)
+        omega_h = 2.0 * np.sqrt(delta)
+        spread = np.sqrt(np.clip(squares / n - (total_delta / n) ** 2, 0, None)) / math.sqrt(n)
+        error = np.divide(spread, np.sqrt(delta), out=2.0 * np.sqrt(spread), where=delta > spread)
+        return omega_h, error
+
+    def diagnostics(self) -> dict[str, Any]:
+        """:meth:`AxisIntegrator.diagnostics` and the step-size monitor's running effective omega h of each part."""
+        result = super().diagnostics()
+        omega_h, _ = self._omega_h()
+        result["omega_h_translational"] = float(omega_h[0]) if self._monitor_samples else float("nan")
+        result["omega_h_rotational"] = float(omega_h[1]) if self._monitor_samples else float("nan")
+        return result
 
 
 class AxisLangevinIntegrator(_ThermostattedIntegrator):
