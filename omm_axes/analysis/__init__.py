@@ -14,10 +14,14 @@ mostly one value per frame, in the style of :mod:`mdtraj`.  They answer three ki
 * **Structure and transport**: :func:`compute_site_rdf`, :func:`compute_msd` and
   :func:`compute_diffusion_coefficient`, with :func:`finite_size_corrected_diffusion` for the
   periodic box's hydrodynamic self-interaction (Yeh & Hummer).
+* **Which temperature do the configurations have?** :func:`compute_configurational_temperature`
+  (forces and torques with finite-difference Laplacians) and :func:`configurational_temperatures`,
+  an independent check of a thermostat's kinetic temperature.
 
 The functions live in one module per concern: :mod:`~omm_axes.analysis.rigidity` (geometry, bonds,
 angles, principal axes, rigid fits), :mod:`~omm_axes.analysis.orientation`,
-:mod:`~omm_axes.analysis.transport` and :mod:`~omm_axes.analysis.structure`; all are importable from
+:mod:`~omm_axes.analysis.transport`, :mod:`~omm_axes.analysis.structure` and
+:mod:`~omm_axes.analysis.temperature`; all are importable from
 here.
 
 Molecules
@@ -65,6 +69,7 @@ from omm_axes.analysis.rigidity import (
     compute_rigid_fit_residual,
 )
 from omm_axes.analysis.structure import compute_site_rdf
+from omm_axes.analysis.temperature import compute_configurational_temperature, configurational_temperatures
 from omm_axes.analysis.transport import compute_diffusion_coefficient, compute_msd, finite_size_corrected_diffusion
 
 __all__ = [
@@ -72,6 +77,7 @@ __all__ = [
     "compute_angle_deviation",
     "compute_axis_orthonormality",
     "compute_bond_length_deviation",
+    "compute_configurational_temperature",
     "compute_diffusion_coefficient",
     "compute_geometry_deviation",
     "compute_msd",
@@ -79,5 +85,6 @@ __all__ = [
     "compute_principal_axes",
     "compute_rigid_fit_residual",
     "compute_site_rdf",
+    "configurational_temperatures",
     "finite_size_corrected_diffusion",
 ]

@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 
 from omm_axes import analysis
-from omm_axes.analysis import orientation, rigidity, structure, transport
+from omm_axes.analysis import orientation, rigidity, structure, temperature, transport
 
-MODULES = (rigidity, orientation, transport, structure)
+MODULES = (rigidity, orientation, transport, structure, temperature)
 
 
 def test_package_exports_exactly_the_public_functions_of_its_modules():
