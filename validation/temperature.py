@@ -98,7 +98,8 @@ def run(
             context.setVelocitiesToTemperature(300.0 * unit.kelvin, seed)
             middle.step(int(round(equilibration_ps / h)))
             system = box.system
-            dof = 3 * sum(system.getParticleMass(i).value_in_unit(unit.dalton) > 0 for i in range(system.getNumParticles()))
+            masses = [system.getParticleMass(i).value_in_unit(unit.dalton) for i in range(system.getNumParticles())]
+            dof = 3 * sum(mass > 0 for mass in masses)
             dof -= system.getNumConstraints()
             dof -= 3 * any(isinstance(force, openmm.CMMotionRemover) for force in system.getForces())
             values = []
@@ -155,7 +156,7 @@ def markdown(result: dict[str, Any], command: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="Kinetic temperatures of rigid TIP4P-Ew under AxisLangevinIntegrator.")
+    parser = argparse.ArgumentParser(description="Kinetic temperatures of TIP4P-Ew under AxisLangevinIntegrator.")
     parser.add_argument("--molecules", type=int, default=216)
     parser.add_argument("--timesteps-fs", type=float, nargs="+", default=list(TIMESTEPS_FS))
     parser.add_argument("--friction", type=float, default=1.0, help="1/ps")

@@ -183,7 +183,6 @@ def compute_configurational_temperature(
 
 def configurational_temperatures(terms: dict[str, NDArray]) -> dict[str, float]:
     """T_trans (2) and T_rot (3) (K) as ratios of the frame means of :func:`compute_configurational_temperature`."""
-    return {
-        "translational": float(np.mean(terms["force_squared"]) / (BOLTZMANN * np.mean(terms["laplacian_translational"]))),
-        "rotational": float(np.mean(terms["torque_squared"]) / (BOLTZMANN * np.mean(terms["laplacian_rotational"]))),
-    }
+    translational = np.mean(terms["force_squared"]) / (BOLTZMANN * np.mean(terms["laplacian_translational"]))
+    rotational = np.mean(terms["torque_squared"]) / (BOLTZMANN * np.mean(terms["laplacian_rotational"]))
+    return {"translational": float(translational), "rotational": float(rotational)}

@@ -644,7 +644,7 @@ class AxisDynamics:
         return half_step(self._y)
 
     def reported_site_velocities(self) -> NDArray[np.float64]:
-        """Site velocities v_i = R-dot + sum_k x_ik u_k-dot of :meth:`reported_velocities`, shape (n_sites, 3), nm/ps."""
+        """Site velocities v_i = R-dot + sum_k x_ik u_k-dot of :meth:`reported_velocities`, (n_sites, 3), nm/ps."""
         if not self.reports_half_step:
             return self.site_velocities()
         center_velocities, axes_velocity = self.reported_velocities()

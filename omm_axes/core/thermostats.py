@@ -8,7 +8,8 @@ Both thermostats are one stochastic factor O(h) placed in the middle of the spli
 
 one force evaluation per step (the second B uses the forces at the new positions, which the
 next step reuses). With O the identity, (1) is the NVE splitting with the free-rotor
-composition taken twice at h/2.
+composition taken twice at h/2. The momenta worth reporting are not those of the step boundary
+but the half-step ones between A O A and the next kick (:mod:`omm_axes.core.schemes.thermostatted`).
 
 Canonical measure
 -----------------

@@ -21,7 +21,8 @@ wrote (``setPositions``, ``setVelocitiesToTemperature``, a minimization, ``loadS
 first constrained by OpenMM's own solver (``applyConstraints``, ``applyVelocityConstraints`` at
 the integrator's constraint tolerance) and then projected onto rigid motion, so that this
 integrator and OpenMM's constrained integrators start from the same state; the scheme's history
-starts again.
+starts again. "What this integrator wrote" is the exact positions and velocities of its last write
+(the Context's velocities are those it reports, see Thermostats).
 
 Between-step Forces. ``CMMotionRemover``, ``MonteCarloBarostat`` and ``AndersenThermostat``,
 which OpenMM's own integrators apply at the start of each step, are applied by this integrator
@@ -47,7 +48,12 @@ Thermostats. :class:`~omm_axes.openmm.thermostats.AxisLangevinIntegrator` and
 :class:`~omm_axes.openmm.thermostats.AxisCSVRIntegrator` are this integrator with
 ``method="splitting"`` and a rigid-body thermostat in the middle of the step
 (:mod:`omm_axes.core.thermostats`); :meth:`AxisIntegrator.diagnostics` splits the temperature
-into translation and rotation.
+into translation and rotation. They write the half-step velocities into the Context
+(:meth:`~omm_axes.core.dynamics.AxisDynamics.reported_velocities`, eq. (1) of
+:mod:`omm_axes.core.schemes.thermostatted`) and keep the step-boundary state themselves; what
+they wrote is what the check above compares, so reading it back is no foreign state, and velocities
+that are foreign are taken as half-step ones (the boundary state is rebuilt from them at the
+positions, :meth:`~omm_axes.core.dynamics.AxisDynamics.take_half_step_velocities`).
 
 What OpenMM cannot see. The dynamics live in Python: stepping this integrator from C++ (inside a
 ``CompoundIntegrator``, or a copy made by an XML round trip) cannot work. Its OpenMM-side program

@@ -146,7 +146,7 @@ def test_step_size_monitor_warns_once_at_8_fs_and_not_at_1_or_2_fs(water30, time
 
 
 def _half_step_temperatures(box, timestep, friction, equilibration_ps, production_ps, seed):
-    """Means and block errors (10 blocks) of T_trans, T_rot (half step) and T_rot (boundary), sampled every 10 steps."""
+    """Means and block errors (10 blocks) of T_trans, T_rot (half step) and T_rot (boundary), every 10 steps."""
     integrator = AxisLangevinIntegrator(300, friction, timestep, seed=seed)
     simulation = _simulation(box, integrator, seed=seed)
     simulation.step(int(round(equilibration_ps / timestep)))

@@ -138,7 +138,7 @@ class ThermostattedSplittingScheme(SplittingScheme):
         )
 
     def half_step_velocities(self, y: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """R-dot' = P' / m (n_bodies, 3) nm/ps and u_k-dot' = omega' x u_k (n_bodies, 3, 3) 1/ps of (1), on y's axes."""
+        """R-dot' = P' / m (n_bodies, 3) nm/ps and u_k-dot' = omega' x u_k (n_bodies, 3, 3) 1/ps of (1), y's axes."""
         momenta, angular = self.half_step_momenta(y)
         return momenta / self.bodies.masses[:, None], self._axes_velocity(y, angular)
 
