@@ -19,7 +19,8 @@ and the scheme's history, and only the integrator knows those.
   untouched. The velocities are those the integrator reports (the half-step ones of the
   thermostatted integrators, as OpenMM removes the motion of ``LangevinMiddleIntegrator``'s), so
   the total momentum of what the Context shows is zero after it. A uniform boost maps solutions
-  onto solutions, so the scheme's history is shifted exactly (:meth:`~omm_axes.core.dynamics.AxisDynamics.boost`), no restart.
+  onto solutions, so the scheme's history is shifted exactly
+  (:meth:`~omm_axes.core.dynamics.AxisDynamics.boost`), no restart.
 * ``MonteCarloBarostat(pressure, temperature, frequency)``: OpenMM's algorithm
   (``MonteCarloBarostatImpl::updateContextState``): every ``frequency``-th step an isotropic
   volume move V' = V + dV, dV uniform in [-s, s), each rigid body's centre of mass and each free
@@ -32,7 +33,8 @@ and the scheme's history, and only the integrator knows those.
   ``MonteCarloTemperature`` (K) at each attempt, so ``context.setParameter`` works as with
   OpenMM. The momenta kept are those of the step boundary, not the half-step ones that a
   thermostatted integrator reports, which are correlated with the positions
-  (:mod:`omm_axes.core.schemes.thermostatted`). The volume scale s starts at 0.01 V and adapts as OpenMM's: after every 10 attempts,
+  (:mod:`omm_axes.core.schemes.thermostatted`). The volume scale s starts at 0.01 V and adapts
+  as OpenMM's: after every 10 attempts,
   below 25 % accepted it is divided by 1.1, above 75 % multiplied by 1.1 (at most 0.3 V), and
   the counts restart. After an accepted move the splitting scheme recomputes its forces at the
   new positions (one force evaluation), a Runge-Kutta scheme needs nothing, and the paper's

@@ -81,6 +81,7 @@ OMEGA_H_WARNING = 0.8
 class StepSizeWarning(UserWarning):
     """The step is too large for accurate thermodynamics of this system (module docstring)."""
 
+
 _SEED = "axes_random_seed"  # the seed in use (never 0)
 _TEMPERATURE = "axes_temperature"  # K
 

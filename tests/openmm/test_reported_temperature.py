@@ -55,8 +55,8 @@ def test_context_velocities_kinetic_energy_and_temperatures_are_the_half_step_on
     )
     simulation = _simulation(water30, integrator, REFERENCE)
     simulation.step(30)
-    openmm_kinetic = simulation.context.getState(getEnergy=True).getKineticEnergy().value_in_unit(
-        unit.kilojoule_per_mole
+    openmm_kinetic = (
+        simulation.context.getState(getEnergy=True).getKineticEnergy().value_in_unit(unit.kilojoule_per_mole)
     )
     kinetic = integrator.kinetic_energies()
     assert kinetic["kinetic"] == pytest.approx(openmm_kinetic, rel=1e-10)

@@ -101,9 +101,7 @@ class ThermostattedSplittingScheme(SplittingScheme):
         if self._linear.any():
             angular = angular.copy()
             angular[self._linear] = sp.space_angular_momenta(state.axes[self._linear], angular[self._linear])
-        self._row = self.system.pack(
-            state.center_forces, angular, state.axis_forces, np.zeros_like(state.axis_forces)
-        )
+        self._row = self.system.pack(state.center_forces, angular, state.axis_forces, np.zeros_like(state.axis_forces))
 
     def _check_between_steps(self, what: str) -> None:
         if self._raw is not None or self._pending_row is not None:
