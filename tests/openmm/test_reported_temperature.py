@@ -49,7 +49,7 @@ def _velocities(context):
 def test_context_velocities_kinetic_energy_and_temperatures_are_the_half_step_ones(water30, kind):
     # The Context holds v' of eq. (1): OpenMM's own kinetic energy of them is the integrator's, and
     # computeSystemTemperature and diagnostics() agree with it; the boundary temperatures differ
-    # (at 6 fs the rotational one by ~10 %), and reading any of it leaves the run unchanged.
+    # (at 6 fs the rotational one by ~10 %).
     integrator = (
         AxisLangevinIntegrator(300, 5, 0.006, seed=4) if kind == "langevin" else AxisCSVRIntegrator(300, 0.1, 0.006)
     )
@@ -68,7 +68,7 @@ def test_context_velocities_kinetic_energy_and_temperatures_are_the_half_step_on
     assert parts / integrator.degrees_of_freedom == pytest.approx(d["temperature"])
     assert d["temperature_boundary_rotational"] < 0.97 * d["temperature_rotational"]
     dynamics = integrator.dynamics
-    np.testing.assert_array_equal(dynamics.site_velocities()[0], dynamics.site_velocities()[0])
+    np.testing.assert_allclose(_velocities(simulation.context), dynamics.reported_site_velocities(), atol=1e-12)
     assert not np.allclose(_velocities(simulation.context), dynamics.site_velocities(), atol=1e-3)
 
 
