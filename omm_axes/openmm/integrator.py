@@ -319,6 +319,11 @@ class AxisIntegrator(openmm.CustomIntegrator):
         self, context: openmm.Context, positions: NDArray[np.float64], shapes_from_checkpoint: bool = False
     ) -> None:
         system = context.getSystem()
+        if not positions.any():  # a Context reads as all zeros until setPositions; no body has that shape
+            raise openmm.OpenMMException(
+                "Particle positions have not been set: call context.setPositions(...) "
+                "(simulation.context.setPositions) before step()"
+            )
         found = bodies_from_system(system, positions, self._groups)
         if shapes_from_checkpoint:
             found = self._stored_shapes(found)
