@@ -6,6 +6,7 @@ A thin parser over functions that take arguments; each subcommand sets its ``han
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -45,14 +46,14 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def _add_ensemble_options(parser: argparse.ArgumentParser) -> None:
-    """--ensemble, --thermostat, --friction and --pressure, the same for ``run`` and ``water``."""
+def _add_ensemble_options(parser: argparse.ArgumentParser, default: str) -> None:
+    """--ensemble, --thermostat, --friction, --pressure, --equilibration: the same for ``run`` and ``water``."""
     parser.add_argument(
         "--ensemble",
-        default="nve",
-        help="nve, nvt or npt (default nve); nvt: the splitting with a rigid-body thermostat, or with "
+        help=f"nve, nvt or npt (default {default}); nvt: the splitting with a rigid-body thermostat, or with "
         "--integrator verlet OpenMM's LangevinMiddleIntegrator; npt: the same with OpenMM's MonteCarloBarostat "
-        "(not on the numpy platform)",
+        "(not on the numpy platform). A System's own barostat makes the run npt and its AndersenThermostat nvt; "
+        "an --ensemble that contradicts them is refused",
     )
     parser.add_argument(
         "--thermostat",
@@ -60,18 +61,24 @@ def _add_ensemble_options(parser: argparse.ArgumentParser) -> None:
         "rescaling, relaxation time 1/friction); default langevin",
     )
     parser.add_argument("--friction", type=float, help="thermostat friction, 1/ps (default 1)")
-    parser.add_argument("--pressure", type=float, help="npt pressure, bar (default 1)")
+    parser.add_argument("--pressure", type=float, help="npt pressure, bar (default: the System's barostat's, else 1)")
+    parser.add_argument(
+        "--equilibration",
+        type=int,
+        metavar="STEPS",
+        help="nvt, npt: steps at the start left out of the mean temperature, volume and density and their block "
+        "errors (default: a fifth of --steps); the trajectory and energies.csv keep them",
+    )
 
 
 def _ensemble_settings(args: argparse.Namespace) -> dict:
-    """The ``PropaneRun`` fields of the ensemble options (defaults filled in); a thermostat in NVE is refused."""
-    if args.ensemble == "nve" and (args.thermostat is not None or args.friction is not None):
-        raise ValueError("--thermostat and --friction apply to --ensemble nvt or npt: drop them, or choose one")
+    """The ``PropaneRun`` fields of the ensemble options (None: the run's default, see ``PropaneRun.resolved``)."""
     return {
         "ensemble": args.ensemble,
-        "thermostat": args.thermostat or "langevin",
-        "friction": 1.0 if args.friction is None else args.friction,
+        "thermostat": args.thermostat,
+        "friction": args.friction,
         "pressure": args.pressure,
+        "equilibration_steps": args.equilibration,
     }
 
 
@@ -79,20 +86,35 @@ def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="omm-axes", description="Principal-axis rigid-body MD (Perram & Petersen) for OpenMM.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     run = commands.add_parser(
-        "run", help="NVE or NVT run of a BCC propane box; prints energy, temperature and constraint figures"
+        "run",
+        help="NVE, NVT or NPT run of a BCC propane box, or of your own System (--system, --state); prints the "
+        "figures of its ensemble",
+        description="Runs a BCC box of rigid propane (the paper's model; the options marked 'propane') or your own "
+        "OpenMM System (--system, --state) with the principal-axis integrator or OpenMM's Verlet, and prints the "
+        "figures that mean something in its ensemble: energy conservation in NVE, the mean temperature (and in "
+        "NPT volume and density) with block errors after the equilibration in NVT and NPT.",
     )
-    run.add_argument("--cells", type=_positive_int, default=2, help="BCC cells per edge: 2*cells^3 molecules (2: 16)")
+    run.add_argument(
+        "--cells", type=_positive_int, default=2, help="propane: BCC cells per edge, 2*cells^3 molecules (2: 16)"
+    )
     run.add_argument(
         "--temperature",
         type=float,
         default=300.0,
-        help="initial and (NVT, NPT) heat-bath temperature, K (default 300)",
+        help="initial (where the start has no velocities) and NVT, NPT heat-bath temperature, K (default 300)",
     )
-    run.add_argument("--density", type=float, default=2.5, help="molecules per nm^3 (default 2.5, Table 1)")
+    run.add_argument("--density", type=float, default=2.5, help="propane: molecules per nm^3 (default 2.5, Table 1)")
     run.add_argument("--seed", type=int, default=0, help="random seed of orientations and velocities")
-    run.add_argument("--cutoff", type=float, default=0.9, help="Lennard-Jones cutoff, nm (default 0.9)")
-    run.add_argument("--switch-distance", type=float, default=0.6, help="switching starts here, nm; <= 0: none")
-    run.add_argument("--image-sum", action="store_true", help="numpy platform: sum all periodic images (any cutoff)")
+    run.add_argument("--cutoff", type=float, default=0.9, help="propane: Lennard-Jones cutoff, nm (default 0.9)")
+    run.add_argument(
+        "--switch-distance",
+        type=float,
+        default=0.6,
+        help="propane: switching starts here, nm (default 0.6); <= 0: none",
+    )
+    run.add_argument(
+        "--image-sum", action="store_true", help="propane on the numpy platform: sum all periodic images (any cutoff)"
+    )
     run.add_argument(
         "--platform",
         help="numpy (double-precision NumPy forces; the default for propane) or an OpenMM platform (CPU: the "
@@ -103,7 +125,7 @@ def _parser() -> argparse.ArgumentParser:
         help="paper, splitting, rk5, rk4, or verlet (OpenMM, with constraints); default paper in NVE, "
         "splitting in NVT",
     )
-    _add_ensemble_options(run)
+    _add_ensemble_options(run, "nve, or what the System's barostat or AndersenThermostat make it")
     run.add_argument("--form", help="lagrangian (default) or hamiltonian; not with --integrator verlet")
     run.add_argument(
         "--no-correction",
@@ -112,17 +134,20 @@ def _parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--timestep", type=float, default=2.1, help="timestep, fs (default 2.1)")
     run.add_argument(
-        "--start-timestep", type=float, help="numpy platform, paper scheme: RK5 start step, fs (default 0.52)"
+        "--start-timestep",
+        type=float,
+        help="propane on the numpy platform, paper scheme: RK5 start step, fs (default 0.52)",
     )
     run.add_argument("--steps", type=_positive_int, default=1000, help="number of steps (default 1000)")
     run.add_argument("--report-interval", type=_positive_int, default=10, help="steps between reports and frames")
     run.add_argument(
         "--output",
         type=Path,
-        help="write topology.pdb, trajectory.dcd, energies.csv, ... here (a new or empty folder). The run writes "
-        "into OUTPUT.partial-<random> beside it and renames that to OUTPUT when complete (to OUTPUT.1, ... if "
-        "another run took OUTPUT meanwhile). trajectory.dcd has a frame per row of energies.csv, frame 0 the "
-        "start; each molecule is whole and wrapped into the box by its centre of mass",
+        help="write topology.pdb, trajectory.dcd, energies.csv, summary.json, ... here (a new or empty folder; "
+        "npt adds npt.png). The run writes into OUTPUT.partial-<random> beside it and renames that to OUTPUT when "
+        "complete (to OUTPUT.1, ... if another run took OUTPUT meanwhile); an interrupted run (Ctrl-C, SIGTERM) "
+        "keeps what it wrote, to its last report, in OUTPUT.incomplete. trajectory.dcd has a frame per row of "
+        "energies.csv, frame 0 the start; each molecule is whole and wrapped into the box by its centre of mass",
     )
     run.add_argument(
         "--checkpoint-interval",
@@ -135,13 +160,20 @@ def _parser() -> argparse.ArgumentParser:
         "--resume",
         type=Path,
         metavar="FOLDER",
-        help="continue a run with checkpoints from its in-progress folder OUTPUT.partial-<random> (the one printed "
-        "at its start), with its settings, from its last checkpoint; the result is that of an uninterrupted run",
+        help="continue a run with checkpoints from its folder, OUTPUT.incomplete after an interruption or "
+        "OUTPUT.partial-<random> (printed at its start) after a kill, with its settings, from its last checkpoint; "
+        "the result is that of an uninterrupted run",
     )
     run.add_argument("--system", type=Path, help="run this System (OpenMM XML from XmlSerializer) instead of propane")
     run.add_argument("--state", type=Path, help="with --system: the start (a State's XML: positions, box, velocities)")
     run.add_argument("--pdb", type=Path, help="with --system: a PDB of the same atoms, for the trajectory's names")
-    water = commands.add_parser("water", help="NVE, NVT or NPT run of a box of rigid water built with Modeller (PME)")
+    water = commands.add_parser(
+        "water",
+        help="NVT (default), NPT or NVE run of a box of rigid water built with Modeller (PME)",
+        description="Builds and minimizes a box of rigid water with Modeller (PME), draws velocities at --temperature "
+        "and runs it, by default in NVT at that temperature (a minimized box started at T cools by tens of K in "
+        "NVE); the mean temperature after the equilibration is printed with its block error.",
+    )
     water.add_argument(
         "--model", default="tip4pew", help="an openmm.app water model: tip3p, spce, tip4pew, opc, tip5p, ..."
     )
@@ -163,7 +195,7 @@ def _parser() -> argparse.ArgumentParser:
     water.add_argument("--timestep", type=float, default=2.0, help="timestep, fs (default 2.0)")
     water.add_argument("--steps", type=_positive_int, default=1000, help="number of steps (default 1000)")
     water.add_argument("--report-interval", type=_positive_int, default=10, help="steps between reports and frames")
-    _add_ensemble_options(water)
+    _add_ensemble_options(water, "nvt")
     water.add_argument("--output", type=Path, help="write the run's files here, as omm-axes run --output does")
     water.set_defaults(handler=_water)
     bench = commands.add_parser("bench", help="steps/s of this integrator beside OpenMM's, interleaved, in one run")
@@ -245,8 +277,12 @@ def _notice(line: str) -> None:
 _SETTING_OPTIONS = (
     "cells temperature density seed cutoff switch_distance image_sum platform integrator form no_correction "
     "timestep start_timestep steps report_interval output checkpoint_interval system state pdb ensemble thermostat "
-    "friction pressure"
+    "friction pressure equilibration"
 ).split()
+
+
+#: Options of ``run`` that make the propane box; a --system run refuses them.
+_PROPANE_OPTIONS = "cells density cutoff switch_distance image_sum start_timestep".split()
 
 
 def _water(args: argparse.Namespace) -> int:
@@ -280,8 +316,13 @@ def _run(args: argparse.Namespace) -> int:
             raise ValueError(f"--resume takes the run's settings from its folder: drop {dropped}")
         result = resume_propane(args.resume, progress=_progress_printer(sys.stderr), notify=_notice)
         return _report(result, result.folder)
-    integrator = args.integrator or ("paper" if args.ensemble == "nve" else "splitting")
-    if integrator == "verlet" and (args.form is not None or args.no_correction):
+    if args.system is not None:
+        defaults = vars(_parser().parse_args(["run"]))
+        propane = [name for name in _PROPANE_OPTIONS if getattr(args, name) != defaults[name]]
+        if propane:
+            named = ", ".join("--" + name.replace("_", "-") for name in propane)
+            raise ValueError(f"{named}: propane options; a --system run takes its forces and size from the System")
+    if args.integrator == "verlet" and (args.form is not None or args.no_correction):
         given = [("--form", args.form is not None), ("--no-correction", args.no_correction)]
         flags = [flag for flag, used in given if used]
         raise ValueError(
@@ -300,7 +341,7 @@ def _run(args: argparse.Namespace) -> int:
         switch_distance=args.switch_distance if args.switch_distance > 0 else None,
         image_sum=args.image_sum,
         platform=platform,
-        integrator=integrator,
+        integrator=args.integrator,
         form=args.form or "lagrangian",
         correction=None if args.no_correction else "paper",
         timestep_fs=args.timestep,
@@ -318,23 +359,43 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _report(result, folder: Path | None) -> int:
-    """Print the figures of a finished run; returns the exit status."""
-    from omm_axes.app.runs import OUTPUT_FILES
+    """Print the figures of a finished run, those of its ensemble; returns the exit status."""
+    from omm_axes.app.runs import output_files
 
     s, stats, found, paper = result.settings, result.statistics, result.diagnostics, result.extra["paper"]
-    switch = "none" if s.switch_distance is None else f"{s.switch_distance} nm"
+    as_run = result.as_run
     if s.integrator == "verlet":
-        integrator = "OpenMM " + ("VerletIntegrator" if s.ensemble == "nve" else "LangevinMiddleIntegrator")
-        integrator += " + constraints" + (" + MonteCarloBarostat" if s.ensemble == "npt" else "")
+        integrator = "OpenMM " + (
+            "LangevinMiddleIntegrator" if s.thermostat not in (None, "andersen") else "VerletIntegrator"
+        )
+        integrator += " + constraints"
     else:
         integrator = f"{s.integrator} ({s.form})"
     if s.ensemble != "nve":
-        bath = f"{s.thermostat}, friction {s.friction:g}/ps" if s.integrator != "verlet" else f"{s.friction:g}/ps"
+        if s.thermostat == "andersen":
+            bath = f"the System's AndersenThermostat, {s.friction:g}/ps"
+        else:
+            bath = f"{s.thermostat}, friction {s.friction:g}/ps" if s.integrator != "verlet" else f"{s.friction:g}/ps"
         integrator += f", {s.ensemble.upper()} at {s.temperature:g} K ({bath})"
+        if s.ensemble == "npt":
+            pressure = 1.0 if s.pressure is None else s.pressure
+            integrator += f" and {pressure:g} bar (MonteCarloBarostat)"
+    if result.extra.get("ensemble_from", "").startswith("the System"):
+        integrator += f", the ensemble from {result.extra['ensemble_from']}"
     if s.user_system:
         what = f"{Path(s.system).name}" if s.system is not None else f"{s.water} water"
-        first = f"{what}: {result.molecules} molecules (rigid bodies and free particles), forces of the System"
+        nonbonded = [force for force in as_run.get("forces", []) if "cutoff_nm" in force]
+        forces = ", ".join(
+            f"{force['method']} cutoff {force['cutoff_nm']:g} nm"
+            + ("" if force.get("switch_distance_nm") is None else f" switched from {force['switch_distance_nm']:g}")
+            for force in nonbonded
+        )
+        first = (
+            f"{what}: {result.molecules} molecules (rigid bodies and free particles), {as_run.get('particles')} "
+            f"particles, forces of the System" + (f" ({forces})" if forces else "")
+        )
     else:
+        switch = "none" if s.switch_distance is None else f"{s.switch_distance} nm"
         first = (
             f"propane: {result.molecules} molecules, T0 = {s.temperature} K, cutoff {s.cutoff} nm, switch {switch}"
             + (", image sum" if s.image_sum else "")
@@ -343,11 +404,36 @@ def _report(result, folder: Path | None) -> int:
         first,
         f"{integrator}, dt = {s.timestep_fs} fs, {s.steps} steps = {result.times[-1]:.4f} ps, "
         f"platform {s.platform} ({result.extra['precision']} precision)",
-        f"  energy variation 100*(max-min)/|mean|       {stats['energy_variation_percent']:.3e} %"
-        + (f"   (paper: {paper['energy_variation_percent']:g} %)" if paper else ""),
-        f"  relative std of E                           {stats['relative_std']:.3e}",
-        f"  relative drift of E                         {stats['relative_drift_per_ps']:.3e} per ps",
     ]
+    if s.ensemble == "nve":
+        lines += [
+            f"  energy variation 100*(max-min)/|mean|       {stats['energy_variation_percent']:.3e} %"
+            + (f"   (paper: {paper['energy_variation_percent']:g} %)" if paper else ""),
+            f"  relative std of E                           {stats['relative_std']:.3e}",
+            f"  relative drift of E                         {stats['relative_drift_per_ps']:.3e} per ps",
+        ]
+    else:
+        lines.append(
+            f"  after {stats['equilibration_steps']} steps of equilibration, {stats['statistics_samples']} reports, "
+            f"errors from {s.blocks} blocks:"
+        )
+        parts = [
+            f"{part} {stats[key + '_mean']:.1f} +- {stats[key + '_error']:.1f} K"
+            for part, key in (
+                ("translational", "temperature_translational"),
+                ("rotational", "temperature_rotational"),
+            )
+            if key + "_mean" in stats
+        ]
+        lines.append(
+            f"  mean temperature {stats['temperature_mean']:.1f} +- {stats['temperature_error']:.1f} K"
+            + (f" ({', '.join(parts)})" if parts else "")
+        )
+        if s.ensemble == "npt":
+            lines.append(
+                f"  mean volume {stats['volume_nm3_mean']:.4f} +- {stats['volume_nm3_error']:.4f} nm^3, "
+                f"density {stats['density_g_ml_mean']:.4f} +- {stats['density_g_ml_error']:.4f} g/mL"
+            )
     if s.integrator == "verlet":
         lines.append(f"  max bond-length error (constraints)         {found['max_constraint_deviation']:.3e} nm")
     else:
@@ -356,34 +442,50 @@ def _report(result, folder: Path | None) -> int:
             + (f"   (paper: {paper['max_scalar_product_deviation']:g})" if paper else ""),
             f"  max |u_i.u_j - delta_ij| before correction  {found['max_constraint_deviation_before_correction']:.3e}",
         ]
-    if "temperature_mean" in result.extra:
-        extra = result.extra
-        lines.append(
-            f"  mean temperature {extra['temperature_mean']:.1f} K (translational "
-            f"{extra.get('temperature_translational_mean', float('nan')):.1f} K, rotational "
-            f"{extra.get('temperature_rotational_mean', float('nan')):.1f} K)"
-        )
     lines.append(f"  final temperature {result.extra['temperature_final']:.1f} K; {result.steps_per_s:.0f} steps/s")
     if folder is not None:
-        lines.append(f"  wrote {folder}/: {', '.join(OUTPUT_FILES)}")
+        written = [name for name in output_files(s) if (folder / name).exists()]
+        lines.append(f"  wrote {folder}/: {', '.join(written)}")
     print("\n".join(lines))
     return 0
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the run is, so that it stops as on Ctrl-C."""
+
+
+def _stop_on_sigterm(signum, frame) -> None:
+    raise _Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``omm-axes``; returns the exit status."""
+    """Entry point of ``omm-axes``; returns the exit status (130 after Ctrl-C, 143 after SIGTERM)."""
     try:
         args = _parser().parse_args(argv)
     except SystemExit as stop:  # usage errors (already printed in one line) and --help
         return int(stop.code or 0)
+    previous = None
+    try:
+        previous = signal.signal(signal.SIGTERM, _stop_on_sigterm)
+    except ValueError:  # not the main thread: leave SIGTERM alone
+        previous = None
     try:
         return args.handler(args)
     except (ValueError, FloatingPointError, OSError, RuntimeError) as error:
         print(f"omm-axes {args.command}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as stop:
-        print(f"omm-axes {args.command}: interrupted" + (f"; {stop}" if str(stop) else ""), file=sys.stderr)
-        return 130
+        cause: BaseException | None = stop
+        terminated = False
+        while cause is not None and not terminated:
+            terminated = isinstance(cause, _Terminated)
+            cause = cause.__cause__ or cause.__context__
+        how = "terminated" if terminated else "interrupted"
+        print(f"omm-axes {args.command}: {how}" + (f" {stop}" if str(stop) else ""), file=sys.stderr)
+        return 143 if terminated else 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -74,9 +74,10 @@ class Ensemble:
     Attributes
     ----------
     kind : {"nve", "nvt", "npt"}
-    thermostat : {"langevin", "csvr"}
+    thermostat : {"langevin", "csvr", "andersen"}
         Langevin (translational and rotational friction ``friction``) or stochastic velocity
-        rescaling (relaxation time 1 / ``friction``).
+        rescaling (relaxation time 1 / ``friction``) in the integrator; ``"andersen"``: the System's
+        own ``AndersenThermostat``, which every integrator applies between steps (none is added).
     temperature : float
         Heat bath (K).
     friction : float
@@ -96,8 +97,8 @@ class Ensemble:
 
     @property
     def thermostatted(self) -> bool:
-        """Whether the run has a heat bath (NVT or NPT)."""
-        return self.kind != "nve"
+        """Whether the integrator brings the heat bath (NVT or NPT without the System's AndersenThermostat)."""
+        return self.kind != "nve" and self.thermostat != "andersen"
 
     def core_thermostat(self) -> Any:
         """The core thermostat of the principal-axis engines (None for NVE)."""
@@ -121,11 +122,14 @@ class Ensemble:
 def add_barostat(system: Any, ensemble: Ensemble) -> None:
     """Add OpenMM's ``MonteCarloBarostat`` at the ensemble's pressure (1 bar if None) and temperature (NPT only).
 
-    Every 25 steps (OpenMM's default); its seed follows the ensemble's, so a run is reproducible.
+    Every 25 steps (OpenMM's default); its seed follows the ensemble's, so a run is reproducible. A System
+    that holds a barostat already keeps it alone.
     """
     import openmm
 
-    if ensemble.kind != "npt":
+    from omm_axes.app.as_run import system_ensemble_forces
+
+    if ensemble.kind != "npt" or system_ensemble_forces(system)[0] is not None:
         return
     barostat = openmm.MonteCarloBarostat(1.0 if ensemble.pressure is None else ensemble.pressure, ensemble.temperature)
     barostat.setRandomNumberSeed(ensemble.seed)
@@ -156,6 +160,8 @@ class RunModel:
         keep them by constraints.
     constraint_solver : str
         What OpenMM's integrators use for the model's constraints (for the summary).
+    numpy_forces_settings : dict
+        The settings the NumPy force backend is built with (for the summary of a numpy-platform run).
     """
 
     bodies: list[RigidBody]
@@ -167,6 +173,7 @@ class RunModel:
     numpy_forces: Callable[[], ForceBackend] | None = None
     angle_error: Callable[[NDArray], float] | None = None
     constraint_solver: str = "OpenMM's constraint solver"
+    numpy_forces_settings: Mapping[str, Any] | None = None
 
 
 class RunEngine(Protocol):
@@ -196,6 +203,9 @@ class RunEngine(Protocol):
 
     def diagnostics(self) -> dict[str, Any]:
         """Constraint figures of the run so far, for the summary."""
+
+    def as_run(self) -> dict[str, Any]:
+        """Platform, precision, particles, box, forces and integrator as run (:mod:`omm_axes.app.as_run`)."""
 
     def write_start(self, folder: Path) -> None:
         """topology.pdb, system.xml and state0.xml in ``folder``: the start, rerunnable with plain OpenMM."""
@@ -404,6 +414,34 @@ class NumpyEngine:
     def diagnostics(self) -> dict[str, Any]:
         return _axis_diagnostics(self.dynamics)
 
+    def as_run(self) -> dict[str, Any]:
+        dynamics = self.dynamics
+        integrator: dict[str, Any] = {
+            "integrator": "AxisDynamics",
+            "timestep_ps": dynamics.timestep,
+            "method": dynamics.method,
+            "form": dynamics.form.name,
+            "correction": dynamics.correction,
+            "kernels": dynamics.kernels,
+        }
+        thermostat = dynamics.settings.method_options.get("thermostat")
+        if thermostat is not None:
+            integrator["thermostat"] = type(thermostat).__name__
+            integrator.update(
+                {key: getattr(thermostat, key) for key in ("temperature", "friction") if hasattr(thermostat, key)}
+            )
+        return {
+            "platform": "numpy",
+            "precision": self.precision,
+            "particles": int(dynamics.bodies.n_sites),
+            "constraints": None,
+            "periodic": True,
+            "forces": [
+                {"force": "LennardJonesForces (NumPy backend)", **dict(self.model.numpy_forces_settings or {})}
+            ],
+            "integrator": integrator,
+        }
+
     def write_start(self, folder: Path) -> None:
         _write_start(folder, self.model, self.timestep, *self.positions_velocities())
 
@@ -435,6 +473,11 @@ class _SimulationEngine:
     def box_edges(self) -> NDArray:
         vectors = self.simulation.context.getState().getPeriodicBoxVectors(asNumpy=True)._value
         return np.diag(np.asarray(vectors, dtype=float)).copy()
+
+    def as_run(self) -> dict[str, Any]:
+        from omm_axes.app.as_run import describe_context
+
+        return describe_context(self.simulation.context)
 
 
 class AxisIntegratorEngine(_SimulationEngine):

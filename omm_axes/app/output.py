@@ -156,6 +156,28 @@ class OutputFolder:
             return target
         return self.partial
 
+    def keep_incomplete(self) -> Path:
+        """Unlock and rename the folder of an interrupted run to ``final.incomplete`` (or the first free
+        ``final.incomplete.N``); a folder already so named stays. Returns where it is (the temporary
+        folder if renaming fails)."""
+        self.unlock()
+        name = f"{self.final.name}.incomplete"
+        if self.partial.name == name or self.partial.name.startswith(name + "."):
+            return self.partial
+        candidates = [self.final.with_name(name)] + [self.final.with_name(f"{name}.{n}") for n in range(1, 1000)]
+        for target in candidates:
+            if os.path.lexists(target):
+                continue
+            try:
+                os.rename(self.partial, target)
+            except OSError as error:
+                if error.errno in (errno.ENOTEMPTY, errno.EEXIST, errno.ENOTDIR, errno.EISDIR):
+                    continue
+                return self.partial
+            self.partial = target
+            return target
+        return self.partial
+
     def abandon(self) -> None:
         """Remove what this run created (never a folder it resumed)."""
         self.unlock()

@@ -172,7 +172,7 @@ class SweepTask:
 
     def estimated_cost(self) -> float:
         """Force evaluations times molecules: the order in which to submit (longest first)."""
-        return self.settings.steps * _COST_PER_STEP.get(self.settings.integrator, 1.0) * self.molecules
+        return self.settings.steps * _COST_PER_STEP.get(str(self.settings.integrator), 1.0) * self.molecules
 
 
 def _without_none_markers(settings: dict[str, Any]) -> dict[str, Any]:

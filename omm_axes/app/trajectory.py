@@ -17,7 +17,7 @@ from typing import BinaryIO
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["TrajectoryWriter", "wrap_molecules"]
+__all__ = ["TrajectoryWriter", "truncate_dcd", "wrap_molecules"]
 
 
 def wrap_molecules(
@@ -48,6 +48,23 @@ def wrap_molecules(
     centers = moments / mass[:, None]
     shifts = np.floor(centers / box) * box
     return positions - shifts[molecule]
+
+
+def _cut(stream: BinaryIO, frames: int, size: int, interval: int) -> None:
+    """Cut an open DCD file to ``size`` bytes and set its header to ``frames`` frames (as DCDFile writes it)."""
+    stream.truncate(size)
+    # The header's frame count and last step, as DCDFile writes them (offsets 8 and 20).
+    stream.seek(8)
+    stream.write(struct.pack("<i", frames))
+    stream.seek(20)
+    stream.write(struct.pack("<i", max(frames - 1, 0) * interval))
+    stream.flush()
+
+
+def truncate_dcd(path: Path, frames: int, size: int, interval: int) -> None:
+    """Keep the first ``frames`` frames (``size`` bytes) of a DCD file of :class:`TrajectoryWriter`, readable."""
+    with open(path, "r+b") as stream:
+        _cut(stream, frames, size, interval)
 
 
 class TrajectoryWriter:
@@ -91,13 +108,7 @@ class TrajectoryWriter:
         if not path.is_file() or path.stat().st_size < size:
             raise ValueError(f"{path} is shorter than at the checkpoint; the folder cannot be resumed")
         self.stream = open(path, "r+b")
-        self.stream.truncate(size)
-        # The header's frame count and last step, as DCDFile writes them (offsets 8 and 20).
-        self.stream.seek(8)
-        self.stream.write(struct.pack("<i", frames))
-        self.stream.seek(20)
-        self.stream.write(struct.pack("<i", max(frames - 1, 0) * interval))
-        self.stream.flush()
+        _cut(self.stream, frames, size, interval)
         self.dcd = DCDFile(self.stream, topology, timestep, 0, interval, append=True)
 
     def write(self, positions: NDArray[np.float64], box: NDArray | None = None) -> None:

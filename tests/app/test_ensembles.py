@@ -40,8 +40,15 @@ def test_nvt_runs_hold_the_bath_temperature(changes):
     result = run_propane(settings)
     second_half = result.energies["temperature"][len(result.energies["temperature"]) // 2 :]
     assert np.mean(second_half) == pytest.approx(400.0, rel=0.12)
-    assert result.extra["temperature_mean"] == pytest.approx(np.mean(result.energies["temperature"][1:]))
-    assert result.extra["temperature_translational_mean"] > 0 and result.extra["temperature_rotational_mean"] > 0
+    # The statistics leave out the stated equilibration (a fifth of the steps by default) and give block errors.
+    statistics = result.statistics
+    assert statistics["equilibration_steps"] == 100 and statistics["statistics_from_step"] == 100
+    after = result.energies["temperature"][1:][np.arange(5, 501, 5) >= 100]
+    assert statistics["statistics_samples"] == after.size == 81
+    assert statistics["temperature_mean"] == pytest.approx(np.mean(after))
+    assert 0 < statistics["temperature_error"] < 0.12 * 400.0
+    assert statistics["temperature_translational_mean"] > 0 and statistics["temperature_rotational_mean"] > 0
+    assert "energy_variation_percent" not in statistics  # energy conservation means nothing under a thermostat
 
 
 def test_thermostatted_numpy_run_is_reproducible_and_follows_the_seed():
@@ -66,7 +73,9 @@ def test_cli_nvt_prints_the_temperatures_and_records_the_ensemble(tmp_path, caps
 def test_cli_npt_with_openmm_langevin_and_barostat(capsys):
     arguments = ["run", "--ensemble", "npt", "--integrator", "verlet", "--platform", "Reference", "--steps", "30"]
     assert main([*arguments, "--pressure", "100"]) == 0
-    assert "LangevinMiddleIntegrator + constraints + MonteCarloBarostat" in capsys.readouterr().out
+    assert "LangevinMiddleIntegrator + constraints, NPT at 300 K (1/ps) and 100 bar (MonteCarloBarostat)" in (
+        capsys.readouterr().out
+    )
 
 
 @pytest.mark.parametrize(
@@ -109,7 +118,7 @@ def test_an_interrupted_nvt_run_resumes_bit_identically(tmp_path, monkeypatch, p
     monkeypatch.setattr(runs, "_save_checkpoint", interrupt_after_saving)
     assert main([*arguments, "--checkpoint-interval", "30", "--output", str(tmp_path / "run")]) == 130
     monkeypatch.setattr(runs, "_save_checkpoint", original)
-    (partial,) = tmp_path.glob("run.partial-*")
+    partial = tmp_path / "run.incomplete"
     assert main(["run", "--resume", str(partial)]) == 0
     assert main([*arguments, "--output", str(tmp_path / "whole")]) == 0
     resumed, whole = (tmp_path / name / "energies.csv" for name in ("run", "whole"))
@@ -135,7 +144,7 @@ def test_add_barostat_puts_openmm_barostat_with_the_ensemble_settings_into_npt_s
 def test_principal_axis_npt_runs_with_the_barostat():
     settings = PropaneRun(platform="Reference", integrator="splitting", ensemble="npt", pressure=100.0, steps=40)
     result = run_propane(settings)
-    assert result.extra["temperature_mean"] > 0
+    assert result.statistics["temperature_mean"] > 0
 
 
 def test_npt_trajectory_frames_carry_the_box_of_their_step(tmp_path):

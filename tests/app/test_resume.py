@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import signal
 import subprocess
 import sys
 import time
 
+import mdtraj
+import numpy as np
 import pytest
 
 from omm_axes.app.cli import main
@@ -81,23 +84,109 @@ def test_a_killed_run_resumed_is_bit_identical_to_an_uninterrupted_one(tmp_path,
 def test_an_interrupted_run_keeps_its_folder_and_says_how_to_resume(tmp_path, capsys, interrupt_at_checkpoint):
     folder = tmp_path / "run"
     assert main(["run", *TINY, "--steps", "100", "--checkpoint-interval", "40", "--output", str(folder)]) == 130
-    (partial,) = tmp_path.glob("run.partial-*")
+    kept = tmp_path / "run.incomplete"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.incomplete"]
     error = capsys.readouterr().err.strip().splitlines()[-1]
     assert error == (
-        f"omm-axes run: interrupted; the run is kept in {partial}; continue it with: omm-axes run --resume {partial}"
+        f"omm-axes run: interrupted at step 40 of 100; the trajectory and energies to step 40 are kept in {kept}; "
+        f"continue from its checkpoint at step 40 with: omm-axes run --resume {kept}"
     )
+    summary = json.loads((kept / "summary.json").read_text())
+    assert (summary["complete"], summary["stopped_at_step"], summary["checkpoint_step"]) == (False, 40, 40)
+    assert summary["resume"] == f"omm-axes run --resume {kept}"
     interrupt_at_checkpoint.undo()
-    assert main(["run", "--resume", str(partial)]) == 0
-    assert json.loads((folder / "summary.json").read_text())["resumed_at_steps"] == [40]
+    assert main(["run", "--resume", str(kept)]) == 0
+    assert not kept.exists()
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["resumed_at_steps"] == [40] and summary["complete"] is True
 
 
-def test_an_interrupted_run_without_a_checkpoint_leaves_nothing(tmp_path):
-    def interrupt(done, total):
-        raise KeyboardInterrupt
+def _rows(folder):
+    with open(folder / "energies.csv") as stream:
+        return list(csv.DictReader(stream))
 
-    with pytest.raises(KeyboardInterrupt):
-        run_propane(PropaneRun(cells=1, cutoff=0.45, switch_distance=0.3, steps=40), tmp_path / "run", interrupt)
-    assert list(tmp_path.iterdir()) == []
+
+def _assert_whole_to_the_same_step(kept, stopped_at):
+    """energies.csv and trajectory.dcd end at the same report, ``stopped_at``; the DCD reads back frame for frame."""
+    rows = _rows(kept)
+    assert int(rows[-1]["step"]) == stopped_at
+    trajectory = mdtraj.load(str(kept / "trajectory.dcd"), top=str(kept / "topology.pdb"))
+    assert trajectory.n_frames == len(rows)
+    assert np.isfinite(trajectory.xyz).all()
+    summary = json.loads((kept / "summary.json").read_text())
+    assert summary["complete"] is False and summary["stopped_at_step"] == stopped_at
+    return rows, trajectory
+
+
+def test_an_interrupted_run_without_a_checkpoint_keeps_what_it_wrote(tmp_path, capsys, monkeypatch):
+    # A reporter (the progress display) that raises KeyboardInterrupt at step 60, as Ctrl-C would there.
+    import omm_axes.app.cli as cli
+
+    def interrupt_at_60(stream):
+        def show(done, total):
+            if done == 60:
+                raise KeyboardInterrupt
+
+        return show
+
+    monkeypatch.setattr(cli, "_progress_printer", interrupt_at_60)
+    arguments = ["run", *TINY, "--report-interval", "10", "--steps", "100", "--output", str(tmp_path / "run")]
+    assert main(arguments) == 130
+    kept = tmp_path / "run.incomplete"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.incomplete"]
+    error = capsys.readouterr().err.strip()
+    assert error == (
+        f"omm-axes run: interrupted at step 60 of 100; the trajectory and energies to step 60 are kept in {kept}; "
+        "it saved no checkpoint to continue from (--checkpoint-interval N makes a run resumable)"
+    )
+    rows, _ = _assert_whole_to_the_same_step(kept, 60)
+    assert [int(row["step"]) for row in rows] == list(range(0, 70, 10))
+    assert json.loads((kept / "summary.json").read_text())["resume"] is None
+    for name in ("topology.pdb", "system.xml", "state0.xml"):
+        assert (kept / name).is_file()
+
+
+def test_an_interruption_inside_a_report_cuts_both_files_to_the_last_whole_one(tmp_path, monkeypatch):
+    # Ctrl-C after the row of step 30 was written but before its frame: both files end at step 20.
+    from omm_axes.app.trajectory import TrajectoryWriter
+
+    original, calls = TrajectoryWriter.write, []
+
+    def write(self, positions, box=None):
+        calls.append(1)
+        if len(calls) == 4:
+            raise KeyboardInterrupt
+        original(self, positions, box)
+
+    monkeypatch.setattr(TrajectoryWriter, "write", write)
+    settings = PropaneRun(cells=1, cutoff=0.45, switch_distance=0.3, steps=100, report_interval=10)
+    with pytest.raises(KeyboardInterrupt, match="at step 20 of 100"):
+        run_propane(settings, tmp_path / "run")
+    _assert_whole_to_the_same_step(tmp_path / "run.incomplete", 20)
+
+
+@pytest.mark.parametrize(
+    "signal_number, status, word", [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated")]
+)
+def test_a_run_sent_a_signal_keeps_what_it_wrote(tmp_path, signal_number, status, word):
+    command = [sys.executable, "-m", "omm_axes.app.cli", "run", *TINY, "--report-interval", "10", "--steps", "1000000"]
+    process = subprocess.Popen(
+        [*command, "--output", str(tmp_path / "run")], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
+    deadline = time.monotonic() + 120
+    while sum(1 for path in tmp_path.glob("run.partial-*/energies.csv") for _ in open(path)) < 6:
+        assert process.poll() is None and time.monotonic() < deadline, "the run did not get going"
+        time.sleep(0.01)
+    process.send_signal(signal_number)
+    assert process.wait(60) == status
+    kept = tmp_path / "run.incomplete"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.incomplete"]
+    summary = json.loads((kept / "summary.json").read_text())
+    stopped = summary["stopped_at_step"]
+    _assert_whole_to_the_same_step(kept, stopped)
+    assert stopped >= 40 and summary["steps_requested"] == 1000000
+    (line,) = process.stderr.read().strip().splitlines()
+    assert line.startswith(f"omm-axes run: {word} at step {stopped} of 1000000; ") and str(kept) in line
 
 
 def test_resume_errors_are_one_line(tmp_path, capsys):
@@ -124,7 +213,7 @@ def test_resume_before_the_first_checkpoint_is_refused_and_keeps_the_folder(tmp_
     )
     with pytest.raises(KeyboardInterrupt):
         run_propane(settings, tmp_path / "run")
-    (partial,) = tmp_path.glob("run.partial-*")
+    partial = tmp_path / "run.incomplete"
     (partial / "checkpoint.npz").unlink()  # as if killed before the first checkpoint
     assert main(["run", "--resume", str(partial)]) == 2
     assert "stopped before its first checkpoint; start it again and remove this folder" in capsys.readouterr().err

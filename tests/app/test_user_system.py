@@ -169,7 +169,7 @@ def test_water_command_runs_npt_with_the_ensemble_options_of_run(tmp_path, capsy
     "extra, message",
     [
         (["--pressure", "10"], "--pressure applies to --ensemble npt"),
-        (["--thermostat", "csvr"], "--thermostat and --friction apply to --ensemble nvt or npt"),
+        (["--ensemble", "nve", "--thermostat", "csvr"], "--thermostat and --friction apply to --ensemble nvt or npt"),
         (["--ensemble", "nvt", "--integrator", "paper"], "use --integrator splitting"),
         (["--ensemble", "nvx"], "unknown ensemble 'nvx'"),
     ],
