@@ -48,6 +48,14 @@ def _value(quantity: Any) -> Any:
     return float(quantity)
 
 
+def _bar(pressure: Any) -> Any:
+    """A pressure Quantity (or a Vec3 of them) in bar."""
+    import openmm.unit as unit
+
+    value = pressure.value_in_unit(unit.bar)
+    return [float(value[0]), float(value[1]), float(value[2])] if hasattr(value, "__len__") else float(value)
+
+
 _NONBONDED_METHODS = {
     "NonbondedForce": ("NoCutoff", "CutoffNonPeriodic", "CutoffPeriodic", "Ewald", "PME", "LJPME"),
     "CustomNonbondedForce": ("NoCutoff", "CutoffNonPeriodic", "CutoffPeriodic"),
@@ -80,7 +88,7 @@ def _describe_force(force: Any, context: Any) -> dict[str, Any]:
         if found["method"] in ("CutoffPeriodic", "CutoffNonPeriodic"):
             found["reaction_field_dielectric"] = force.getReactionFieldDielectric()
     if name in BAROSTATS:
-        found["pressure_bar"] = _value(force.getDefaultPressure()) if hasattr(force, "getDefaultPressure") else None
+        found["pressure_bar"] = _bar(force.getDefaultPressure()) if hasattr(force, "getDefaultPressure") else None
         found["temperature_K"] = _value(force.getDefaultTemperature())
         found["frequency_steps"] = force.getFrequency()
     if isinstance(force, openmm.AndersenThermostat):
