@@ -1,17 +1,25 @@
-# Quick start: `make run` (sets up .venv, runs the main job) and `make test` (sets up .venv, runs `make lint`, then the tests).
+# Quick start: `make run` (sets up .venv with what running needs, runs the main job) and `make test` (adds the test
+# extra, runs `make lint`, then the tests).
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
+RUN_STAMP := $(VENV)/.installed-run
 STAMP := $(VENV)/.installed
 
 .PHONY: run test lint clean
 
-$(STAMP): pyproject.toml
+# The package and its dependencies alone: enough for `omm-axes run` and for scripts that import omm_axes.
+$(RUN_STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(VENV)/bin/python -m pip install --quiet -e .
+	touch $(RUN_STAMP)
+
+# Everything: the test extra (pytest, ruff, mypy) with plots, sweeps and validation.
+$(STAMP): $(RUN_STAMP)
 	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-run: $(STAMP)
+run: $(RUN_STAMP)
 	$(VENV)/bin/omm-axes run
 
 LINTED := omm_axes tests validation
