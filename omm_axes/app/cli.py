@@ -465,10 +465,11 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as stop:  # usage errors (already printed in one line) and --help
         return int(stop.code or 0)
     previous = None
-    try:
-        previous = signal.signal(signal.SIGTERM, _stop_on_sigterm)
-    except ValueError:  # not the main thread: leave SIGTERM alone
-        previous = None
+    if args.command in ("run", "water"):  # their output folders keep what was written when stopped
+        try:
+            previous = signal.signal(signal.SIGTERM, _stop_on_sigterm)
+        except ValueError:  # not the main thread: leave SIGTERM alone
+            previous = None
     try:
         return args.handler(args)
     except (ValueError, FloatingPointError, OSError, RuntimeError) as error:

@@ -679,7 +679,10 @@ def run_propane(
     try:
         folder.lock(json.dumps({"settings": asdict(settings), "output": str(Path(output).absolute())}, indent=2))
         if settings.checkpoint_interval is not None and notify is not None:
-            notify(f"writing into {folder.partial}; if stopped, continue with: omm-axes run --resume {folder.partial}")
+            notify(
+                f"writing into {folder.partial}; if killed, continue with: omm-axes run --resume {folder.partial} "
+                f"(interrupted, it moves to {folder.final}.incomplete and says so)"
+            )
         return _run(resolved, box, folder, progress, notify=notify, origin=origin)
     except RunInterrupted as stop:
         _keep_incomplete(folder, stop)

@@ -53,7 +53,8 @@ def _kill_after_first_checkpoint(tmp_path, arguments):
     first_line = process.stderr.readline().strip()
     assert (
         first_line
-        == f"omm-axes run: writing into {partial}; if stopped, continue with: omm-axes run --resume {partial}"
+        == f"omm-axes run: writing into {partial}; if killed, continue with: omm-axes run --resume {partial} "
+        f"(interrupted, it moves to {tmp_path / 'run'}.incomplete and says so)"
     )
     return partial
 
