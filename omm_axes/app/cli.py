@@ -46,7 +46,7 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def _add_ensemble_options(parser: argparse.ArgumentParser, default: str) -> None:
+def _add_ensemble_options(parser: argparse.ArgumentParser, default: str, friction: str) -> None:
     """--ensemble, --thermostat, --friction, --pressure, --equilibration: the same for ``run`` and ``water``."""
     parser.add_argument(
         "--ensemble",
@@ -60,7 +60,7 @@ def _add_ensemble_options(parser: argparse.ArgumentParser, default: str) -> None
         help="langevin (friction on centre-of-mass and angular momenta) or csvr (Bussi's stochastic velocity "
         "rescaling, relaxation time 1/friction); default langevin",
     )
-    parser.add_argument("--friction", type=float, help="thermostat friction, 1/ps (default 1)")
+    parser.add_argument("--friction", type=float, help=f"thermostat friction, 1/ps (default {friction})")
     parser.add_argument("--pressure", type=float, help="npt pressure, bar (default: the System's barostat's, else 1)")
     parser.add_argument(
         "--equilibration",
@@ -125,7 +125,7 @@ def _parser() -> argparse.ArgumentParser:
         help="paper, splitting, rk5, rk4, or verlet (OpenMM, with constraints); default paper in NVE, "
         "splitting in NVT",
     )
-    _add_ensemble_options(run, "nve, or what the System's barostat or AndersenThermostat make it")
+    _add_ensemble_options(run, "nve, or what the System's barostat or AndersenThermostat make it", "1")
     run.add_argument("--form", help="lagrangian (default) or hamiltonian; not with --integrator verlet")
     run.add_argument(
         "--no-correction",
@@ -171,8 +171,9 @@ def _parser() -> argparse.ArgumentParser:
         "water",
         help="NVT (default), NPT or NVE run of a box of rigid water built with Modeller (PME)",
         description="Builds and minimizes a box of rigid water with Modeller (PME), draws velocities at --temperature "
-        "and runs it, by default in NVT at that temperature (a minimized box started at T cools by tens of K in "
-        "NVE); the mean temperature after the equilibration is printed with its block error.",
+        "and runs it, by default in NVT at that temperature with a Langevin friction of 10/ps (a minimized box "
+        "started at T cools by tens of K as it relaxes; in NVE it stays there); the mean temperature after the "
+        "equilibration is printed with its block error.",
     )
     water.add_argument(
         "--model", default="tip4pew", help="an openmm.app water model: tip3p, spce, tip4pew, opc, tip5p, ..."
@@ -195,7 +196,12 @@ def _parser() -> argparse.ArgumentParser:
     water.add_argument("--timestep", type=float, default=2.0, help="timestep, fs (default 2.0)")
     water.add_argument("--steps", type=_positive_int, default=1000, help="number of steps (default 1000)")
     water.add_argument("--report-interval", type=_positive_int, default=10, help="steps between reports and frames")
-    _add_ensemble_options(water, "nvt")
+    _add_ensemble_options(
+        water,
+        "nvt",
+        "10 for water: it brings the minimized box, which cools as it relaxes, back to --temperature within "
+        "about 0.3 ps",
+    )
     water.add_argument("--output", type=Path, help="write the run's files here, as omm-axes run --output does")
     water.set_defaults(handler=_water)
     bench = commands.add_parser("bench", help="steps/s of this integrator beside OpenMM's, interleaved, in one run")

@@ -10,7 +10,10 @@ of a comparison are one option apart. NVT with the principal-axis integrator is 
 scheme with a rigid-body thermostat (:mod:`omm_axes.core.thermostats`).
 
 The output folder is written under a unique temporary name beside it and renamed when the run
-is complete (:mod:`omm_axes.app.output`), so a folder with the final name is never half-written.
+is complete (:mod:`omm_axes.app.output`), so a folder with the final name is never half-written;
+an interrupted run keeps what it wrote, cut to its last whole report, in ``<output>.incomplete``.
+The ensemble of a run is what its System does where it says (:meth:`PropaneRun.resolved`), and
+``summary.json`` records the settings as run, read from the Context (:mod:`omm_axes.app.as_run`).
 With ``checkpoint_interval`` the run saves a checkpoint every so many steps into that folder, and
 :func:`resume_propane` continues it after a crash or a kill.
 """
@@ -71,6 +74,7 @@ __all__ = [
     "RunEngine",
     "RunInterrupted",
     "RunResult",
+    "WATER_FRICTION",
     "energy_statistics",
     "ensemble_statistics",
     "leapfrog_start",
@@ -103,6 +107,11 @@ NPT_COLUMNS = ("volume_nm3", "density_g_ml")
 OUTPUT_FILES = ("topology.pdb", "trajectory.dcd", "energies.csv", "system.xml", "state0.xml", "summary.json")
 #: The plot of volume and density against time of an NPT run (with matplotlib, extra ``plots``).
 NPT_PLOT = "npt.png"
+#: The default friction of a water box's thermostat, 1/ps: a minimized box started at T first cools by
+#: about a third as its structure relaxes, and the bath must bring it back to T within the first fifth
+#: of a short run (the relaxation takes about 3 / (2 friction), water's heat capacity being three
+#: times its kinetic part).
+WATER_FRICTION = 10.0
 #: g/mL of one amu per nm^3.
 _G_ML_PER_AMU_NM3 = 1.66053906660e-3
 #: The last checkpoint of an in-progress folder (engine state and how far the files had got).
@@ -136,7 +145,7 @@ def energy_statistics(times: NDArray, energies: NDArray) -> dict[str, float]:
 
 @dataclass
 class PropaneRun:
-    """Settings of an NVE run of a propane box: the options of ``omm-axes run``.
+    """Settings of a run of a propane box, a water box or a user's System: the options of ``omm-axes run``.
 
     MD units, timesteps in fs for readability. :meth:`validate` names the command line's flags
     in its messages.
@@ -164,7 +173,7 @@ class PropaneRun:
         rescaling (relaxation time 1 / ``friction``); OpenMM's integrator is Langevin only. None:
         Langevin (the System's ``AndersenThermostat`` where it has one).
     friction : float or None
-        1/ps; None: 1/ps.
+        1/ps; None: 1/ps, for a water box :data:`WATER_FRICTION`.
     pressure : float or None
         NPT pressure (bar); None: the System's barostat's, else 1 bar.
     equilibration_steps : int or None
@@ -274,7 +283,8 @@ class PropaneRun:
             pressure = held
         if ensemble != "nve":
             thermostat = thermostat or "langevin"
-            friction = 1.0 if friction is None else friction
+            if friction is None:
+                friction = WATER_FRICTION if self.water is not None else 1.0
         integrator = self.integrator or ("paper" if ensemble == "nve" else "splitting")
         equilibration = self.equilibration_steps
         if equilibration is None:

@@ -165,18 +165,22 @@ def test_npt_without_matplotlib_says_so_and_runs(tmp_path, capsys, monkeypatch):
 
 
 def test_water_runs_nvt_by_default_and_reaches_the_requested_temperature(tmp_path, capsys):
-    # 30 rigid TIP3P waters minimized and started at 300 K: in NVE they fall to ~190 K as the structure
-    # relaxes. The default is NVT at 300 K (friction 1/ps) with the first fifth left out of the statistics.
-    # 177 degrees of freedom: T scatters by sqrt(2/177) = 11 % (32 K); with a correlation time near
-    # 1/(2 gamma) = 0.5 ps the 3.2 ps after equilibration hold ~6 independent samples, an error of ~13 K,
-    # so the mean lies within 4 of those (52 K) of 300 K.
+    # 30 rigid TIP3P waters minimized and started at 300 K fall to ~200 K within 0.1 ps as the structure relaxes
+    # (in NVE they stay near 230-240 K). The default is NVT at 300 K, Langevin at 10/ps, with the first fifth left
+    # out of the statistics. 177 degrees of freedom: T scatters by sqrt(2/177) = 11 % (32 K) per report; the
+    # total energy relaxes in 3 / (2 gamma) = 0.15 ps (water's heat capacity is three times its kinetic part), so
+    # the 3.2 ps after equilibration hold at least 16 independent samples (one per 0.2 ps): an error of at most
+    # 8 K, and the mean lies within 4 of those (32 K) of 300 K.
     folder = tmp_path / "water"
     arguments = "water --model tip3p --molecules 30 --platform CPU --steps 2000 --report-interval 20".split()
     assert main([*arguments, "--output", str(folder)]) == 0
+    rows = _rows(folder)
+    after = [float(row["temperature"]) for row in rows if int(row["step"]) >= 400]
+    assert abs(np.mean(after) - 300.0) < 32.0
     summary = _summary(folder)
     assert (summary["ensemble"], summary["ensemble_from"]) == ("nvt", "the default of a water box")
-    assert summary["equilibration_steps"] == 400
-    assert abs(summary["temperature_mean"] - 300.0) < 52.0
+    assert summary["settings"]["friction"] == 10.0 and summary["as_run"]["integrator"]["friction_per_ps"] == 10.0
+    assert summary["equilibration_steps"] == 400 and summary["temperature_mean"] == pytest.approx(np.mean(after))
     assert "mean temperature" in capsys.readouterr().out
 
 
