@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import subprocess
@@ -16,7 +17,15 @@ def _dry_run(target: str) -> list[str]:
     """The commands `make` would run for ``target`` from scratch (-B: everything out of date; -n: print only)."""
     if shutil.which("make") is None:
         pytest.skip("make is not installed")
-    printed = subprocess.run(["make", "-n", "-B", target], cwd=ROOT, capture_output=True, text=True, check=True)
+    environment = {key: value for key, value in os.environ.items() if key not in ("MAKEFLAGS", "MAKELEVEL", "MFLAGS")}
+    printed = subprocess.run(
+        ["make", "--no-print-directory", "-n", "-B", target],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+        env=environment,
+    )
     return printed.stdout.splitlines()
 
 

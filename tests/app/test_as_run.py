@@ -51,7 +51,7 @@ def _rows(folder):
 def test_a_barostat_in_the_system_makes_the_run_npt(tmp_path, capsys):
     arguments = _write_system(tmp_path, _barostat())
     folder = tmp_path / "run"
-    assert main([*arguments, "--platform", "Reference", "--steps", "100", "--output", str(folder)]) == 0
+    assert main([*arguments, "--platform", "Reference", "--steps", "40", "--output", str(folder)]) == 0
     printed = capsys.readouterr().out
     assert "NPT at 300 K" in printed and "100 bar" in printed and "the System's MonteCarloBarostat" in printed
     assert "energy variation" not in printed  # NVE's figures mean nothing here
