@@ -1,0 +1,1 @@
+# Tests of the core: the ctypes test library and ctest programs.
