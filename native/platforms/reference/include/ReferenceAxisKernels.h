@@ -1,0 +1,61 @@
+#ifndef OMM_AXES_REFERENCE_AXIS_KERNELS_H_
+#define OMM_AXES_REFERENCE_AXIS_KERNELS_H_
+
+/*
+ * The axis integrators' step on the Reference platform and on every platform derived from it (CPU): the
+ * body state in double precision, the per-body work of native/core over OpenMM's thread pool, positions,
+ * velocities and forces read and written in the platform's own arrays (ReferencePlatform::PlatformData).
+ */
+
+#include "omm_axes/AxisKernels.h"
+#include "omm_axes/BodyData.h"
+#include "openmm/Vec3.h"
+#include "openmm/internal/ThreadPool.h"
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace OmmAxes {
+
+class ReferenceIntegrateAxisStepKernel : public IntegrateAxisStepKernel {
+public:
+    ReferenceIntegrateAxisStepKernel(std::string name, const OpenMM::Platform& platform)
+        : IntegrateAxisStepKernel(name, platform) {
+    }
+    void initialize(const OpenMM::System& system, const AxisIntegrator& integrator) override;
+    void execute(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) override;
+    void synchronize(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) override;
+    std::vector<double> kineticEnergies(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) override;
+    std::vector<double> bodyState(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) override;
+    void createCheckpoint(OpenMM::ContextImpl& context, std::ostream& stream) const override;
+    void loadCheckpoint(OpenMM::ContextImpl& context, const AxisIntegrator& integrator,
+                        std::istream& stream) override;
+
+private:
+    /** Run task(first, last) over contiguous ranges of bodies, one per thread of the pool. */
+    void forEachBody(OpenMM::ContextImpl& context, const std::function<void(int, int)>& task);
+    void takeUpBodies(const AxisIntegrator& integrator);
+    /** The whole state from the Context's sites (after OpenMM's constraint solver where it applies). */
+    void project(OpenMM::ContextImpl& context, const AxisIntegrator& integrator);
+    void writePositions(OpenMM::ContextImpl& context);
+    void writeVelocities(OpenMM::ContextImpl& context);
+    void computeForces(OpenMM::ContextImpl& context, const AxisIntegrator& integrator);
+    /** Keep what the Context now holds, to recognise at the next step what others changed. */
+    void remember(OpenMM::ContextImpl& context);
+    /** Undo a failed step and throw the one-line error. */
+    [[noreturn]] void diverged(OpenMM::ContextImpl& context, const AxisIntegrator& integrator,
+                               const std::string& detail);
+
+    BodyData bodies;
+    BodyState state, previous;
+    int bodyVersion = -1;
+    bool valid = false;         // the body state describes the Context (else: project at the next step)
+    bool trustContext = false;  // after a checkpoint: the Context's sites are the body state's
+    std::vector<OpenMM::Vec3> writtenPositions, writtenVelocities;
+    std::vector<char> bodyFlags;
+    std::vector<double> bodyValues;
+};
+
+} // namespace OmmAxes
+
+#endif // OMM_AXES_REFERENCE_AXIS_KERNELS_H_

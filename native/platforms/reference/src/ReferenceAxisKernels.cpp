@@ -1,0 +1,407 @@
+#include "ReferenceAxisKernels.h"
+#include "omm_axes/BodySteps.h"
+#if __has_include("omm_axes/BodyThermostats.h")
+#include "omm_axes/BodyThermostats.h"
+#define OMM_AXES_HAVE_THERMOSTATS 1
+#endif
+#include "openmm/OpenMMException.h"
+#include "openmm/internal/ContextImpl.h"
+#include "openmm/reference/ReferencePlatform.h"
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <istream>
+#include <ostream>
+
+using namespace OpenMM;
+
+namespace OmmAxes {
+
+namespace {
+
+/** A step that moves any site further than this (nm) has left molecular dynamics (omm_axes.core.dynamics). */
+constexpr double MaxStepDisplacement = 0.1;
+/** Sites of a body displaced alike to within this (nm) were moved rigidly by translation (a barostat). */
+constexpr double TranslationTolerance = 1e-12;
+
+ReferencePlatform::PlatformData& platformData(ContextImpl& context) {
+    return *reinterpret_cast<ReferencePlatform::PlatformData*>(context.getPlatformData());
+}
+
+/** The x, y, z of every particle as one array (Vec3 is three contiguous doubles, as OpenMM's kernels use it). */
+double* flat(std::vector<Vec3>& vectors) {
+    return vectors.empty() ? nullptr : &vectors[0][0];
+}
+
+bool finite(const std::vector<double>& values, int first, int last) {
+    for (int i = first; i < last; i++)
+        if (!std::isfinite(values[i]))
+            return false;
+    return true;
+}
+
+template <typename T>
+void writeVector(std::ostream& stream, const std::vector<T>& values) {
+    std::uint64_t size = values.size();
+    stream.write(reinterpret_cast<const char*>(&size), sizeof(size));
+    if (size > 0)
+        stream.write(reinterpret_cast<const char*>(values.data()), sizeof(T) * size);
+}
+
+template <typename T>
+void readVector(std::istream& stream, std::vector<T>& values, std::size_t expected) {
+    std::uint64_t size = 0;
+    stream.read(reinterpret_cast<char*>(&size), sizeof(size));
+    if (!stream || size != expected)
+        throw OpenMMException("AxisIntegrator: the checkpoint's body state does not fit these bodies; load it into "
+                              "a Context of the System that saved it");
+    values.resize(size);
+    if (size > 0)
+        stream.read(reinterpret_cast<char*>(values.data()), sizeof(T) * size);
+}
+
+} // namespace
+
+void ReferenceIntegrateAxisStepKernel::initialize(const System& system, const AxisIntegrator& integrator) {
+    (void) system;
+    takeUpBodies(integrator);
+}
+
+void ReferenceIntegrateAxisStepKernel::forEachBody(ContextImpl& context, const std::function<void(int, int)>& task) {
+    ThreadPool& threads = platformData(context).threads;
+    const int n = bodies.getNumBodies();
+    const int numThreads = std::max(1, std::min(threads.getNumThreads(), n / 64));
+    if (numThreads == 1) {
+        task(0, n);
+        return;
+    }
+    threads.execute([&](ThreadPool&, int thread) {
+        if (thread < numThreads)
+            task(static_cast<int>((static_cast<long long>(n) * thread) / numThreads),
+                 static_cast<int>((static_cast<long long>(n) * (thread + 1)) / numThreads));
+    });
+    threads.waitForThreads();
+}
+
+void ReferenceIntegrateAxisStepKernel::takeUpBodies(const AxisIntegrator& integrator) {
+    if (integrator.getBodyVersion() == bodyVersion)
+        return;
+    bodies = integrator.getBodyData();
+    bodyVersion = integrator.getBodyVersion();
+    state.resize(bodies.getNumBodies());
+    previous = state;
+    bodyFlags.assign(bodies.getNumBodies(), 0);
+    bodyValues.assign(bodies.getNumBodies(), 0.0);
+    valid = false;
+    trustContext = false;
+}
+
+void ReferenceIntegrateAxisStepKernel::writePositions(ContextImpl& context) {
+    double* positions = flat(*platformData(context).positions);
+    const int* index = bodies.siteParticles.data();
+    forEachBody(context, [&](int first, int last) {
+        for (int b = first; b < last; b++)
+            splittingSites(bodies, state, b, positions, index);
+    });
+    context.computeVirtualSites();
+}
+
+void ReferenceIntegrateAxisStepKernel::writeVelocities(ContextImpl& context) {
+    double* velocities = flat(*platformData(context).velocities);
+    const int* index = bodies.siteParticles.data();
+    forEachBody(context, [&](int first, int last) {
+        for (int b = first; b < last; b++)
+            splittingSiteVelocities(bodies, state, b, velocities, index);
+    });
+}
+
+void ReferenceIntegrateAxisStepKernel::computeForces(ContextImpl& context, const AxisIntegrator& integrator) {
+    context.calcForcesAndEnergy(true, false, integrator.getIntegrationForceGroups());
+    const double* forces = flat(*platformData(context).forces);
+    const int* index = bodies.siteParticles.data();
+    forEachBody(context, [&](int first, int last) {
+        for (int b = first; b < last; b++)
+            splittingForces(bodies, state, b, forces, index);
+    });
+}
+
+void ReferenceIntegrateAxisStepKernel::remember(ContextImpl& context) {
+    ReferencePlatform::PlatformData& data = platformData(context);
+    writtenPositions = *data.positions;
+    writtenVelocities = *data.velocities;
+}
+
+void ReferenceIntegrateAxisStepKernel::project(ContextImpl& context, const AxisIntegrator& integrator) {
+    if (integrator.getApplyConstraints() && context.getSystem().getNumConstraints() > 0) {
+        context.applyConstraints(integrator.getConstraintTolerance());
+        context.applyVelocityConstraints(integrator.getConstraintTolerance());
+    }
+    ReferencePlatform::PlatformData& data = platformData(context);
+    const double* positions = flat(*data.positions);
+    const double* velocities = flat(*data.velocities);
+    const int* index = bodies.siteParticles.data();
+    forEachBody(context, [&](int first, int last) {
+        for (int b = first; b < last; b++)
+            projectSiteState(bodies, b, positions, velocities, index, state);
+    });
+    // The Context shows the rigid state at once, as the Python backend writes it.
+    writePositions(context);
+    computeForces(context, integrator);
+    writeVelocities(context);
+    remember(context);
+    valid = true;
+    trustContext = false;
+}
+
+void ReferenceIntegrateAxisStepKernel::synchronize(ContextImpl& context, const AxisIntegrator& integrator) {
+    takeUpBodies(integrator);
+    if (!valid) {
+        project(context, integrator);
+        return;
+    }
+    ReferencePlatform::PlatformData& data = platformData(context);
+    if (trustContext) {
+        remember(context);
+        trustContext = false;
+        return;
+    }
+    const std::vector<Vec3>& positions = *data.positions;
+    const std::vector<Vec3>& velocities = *data.velocities;
+    if (positions.size() != writtenPositions.size()) {
+        project(context, integrator);
+        return;
+    }
+    // Per body: 0 unchanged, bit 1 translated, bit 2 velocities shifted alike, bit 4 anything else.
+    // What OpenMM's between-step Forces do to rigid molecules is a translation (MonteCarloBarostat scales
+    // molecule centres) or one shift of all velocities (CMMotionRemover): taken into R and P exactly.
+    forEachBody(context, [&](int first, int last) {
+        for (int b = first; b < last; b++) {
+            char flags = 0;
+            double mass = 0.0, shift[3] = {0, 0, 0}, boost[3] = {0, 0, 0};
+            const int start = bodies.siteStart[b], stop = bodies.siteStart[b + 1];
+            int reference = -1;
+            for (int s = start; s < stop; s++)
+                if (bodies.siteMasses[s] > 0) {
+                    reference = bodies.siteParticles[s];
+                    break;
+                }
+            if (reference < 0)
+                continue;
+            const Vec3 move = positions[reference] - writtenPositions[reference];
+            const Vec3 kick = velocities[reference] - writtenVelocities[reference];
+            for (int s = start; s < stop; s++) {
+                const double m = bodies.siteMasses[s];
+                if (m == 0)
+                    continue;
+                const int p = bodies.siteParticles[s];
+                const Vec3 dr = positions[p] - writtenPositions[p];
+                const Vec3 dv = velocities[p] - writtenVelocities[p];
+                if (dr[0] != 0 || dr[1] != 0 || dr[2] != 0)
+                    flags |= 1;
+                if (dv[0] != 0 || dv[1] != 0 || dv[2] != 0)
+                    flags |= 2;
+                const Vec3 offR = dr - move, offV = dv - kick;
+                if (std::sqrt(offR.dot(offR)) > TranslationTolerance || std::sqrt(offV.dot(offV)) > TranslationTolerance)
+                    flags |= 4;
+                mass += m;
+                for (int d = 0; d < 3; d++) {
+                    shift[d] += m * dr[d];
+                    boost[d] += m * dv[d];
+                }
+            }
+            if (flags != 0 && !(flags & 4)) {
+                for (int d = 0; d < 3; d++) {
+                    if (flags & 1)
+                        state.centers[3 * b + d] += shift[d] / mass;
+                    if (flags & 2)
+                        state.momenta[3 * b + d] += bodies.masses[b] * (boost[d] / mass);
+                }
+            }
+            bodyFlags[b] = flags;
+        }
+    });
+    char all = 0;
+    for (char flags : bodyFlags)
+        all |= flags;
+    if (all & 4) {
+        // Moved otherwise (setPositions, setState, a minimization): a new start, made rigid.
+        project(context, integrator);
+        return;
+    }
+    if (all & 1) {
+        writePositions(context);
+        computeForces(context, integrator);
+    }
+    if (all != 0) {
+        writeVelocities(context);
+        remember(context);
+    }
+}
+
+void ReferenceIntegrateAxisStepKernel::diverged(ContextImpl& context, const AxisIntegrator& integrator,
+                                                const std::string& detail) {
+    state = previous;
+    writePositions(context);
+    writeVelocities(context);
+    remember(context);
+    ReferencePlatform::PlatformData& data = platformData(context);
+    char line[512];
+    std::snprintf(line, sizeof(line),
+                  "%s: the integration diverged in step %lld (t = %.6g ps, h = %.4g fs): %s; the Context holds the "
+                  "state before it; the start overlaps (minimize the energy first) or the step is too large",
+                  integrator.getThermostat() == AxisThermostat::None ? "AxisIntegrator" : "AxisIntegrator (thermostatted)",
+                  data.stepCount + 1, data.time, integrator.getStepSize() * 1e3, detail.c_str());
+    throw OpenMMException(line);
+}
+
+void ReferenceIntegrateAxisStepKernel::execute(ContextImpl& context, const AxisIntegrator& integrator) {
+    synchronize(context, integrator);
+    ReferencePlatform::PlatformData& data = platformData(context);
+    const double h = integrator.getStepSize();
+    const double half = 0.5 * h;
+    const AxisThermostat thermostat = integrator.getThermostat();
+    previous = state;
+    forEachBody(context, [&](int first, int last) {
+        for (int b = first; b < last; b++) {
+            splittingKick(bodies, state, b, half);
+            splittingFreeFlow(bodies, state, b, thermostat == AxisThermostat::None ? h : half);
+        }
+    });
+    if (thermostat != AxisThermostat::None) {
+#ifdef OMM_AXES_HAVE_THERMOSTATS
+        const std::uint64_t seed = static_cast<std::uint64_t>(integrator.getSeedInUse());
+        const std::uint64_t stepNumber = static_cast<std::uint64_t>(data.stepCount);
+        const double kT = integrator.getThermostatTemperature();
+        if (thermostat == AxisThermostat::Langevin) {
+            const double gamma = integrator.getThermostatFriction();
+            const double gammaR = integrator.getThermostatRotationalFriction() < 0
+                                      ? gamma
+                                      : integrator.getThermostatRotationalFriction();
+            forEachBody(context, [&](int first, int last) {
+                double normals[6];
+                for (int b = first; b < last; b++) {
+                    bodyNormals(seed, stepNumber, b, normals);
+                    ornsteinUhlenbeck(bodies.masses[b], &bodies.inertia[3 * b], h, kT, gamma, gammaR, normals,
+                                      &state.momenta[3 * b], &state.angular[3 * b]);
+                }
+            });
+        }
+        else {
+            forEachBody(context, [&](int first, int last) {
+                for (int b = first; b < last; b++)
+                    bodyValues[b] = OmmAxes::kineticEnergy(bodies.masses[b], &bodies.inertia[3 * b],
+                                                           &state.momenta[3 * b], &state.angular[3 * b]);
+            });
+            double kinetic = 0.0;
+            for (double value : bodyValues)
+                kinetic += value;
+            const double alpha = csvrScale(kinetic, kT, integrator.getDegreesOfFreedom(), h,
+                                           integrator.getThermostatRelaxationTime(), seed, stepNumber);
+            forEachBody(context, [&](int first, int last) {
+                for (int b = first; b < last; b++)
+                    scaleMomenta(state, b, alpha);
+            });
+        }
+        forEachBody(context, [&](int first, int last) {
+            for (int b = first; b < last; b++)
+                splittingFreeFlow(bodies, state, b, half);
+        });
+#else
+        throw OpenMMException("AxisIntegrator: this build of the plugin has no thermostats; use backend=\"python\"");
+#endif
+    }
+    // Divergence: a non-finite state, or a site moved further than MaxStepDisplacement.
+    forEachBody(context, [&](int first, int last) {
+        for (int b = first; b < last; b++) {
+            double moved = 0.0, change = 0.0;
+            for (int d = 0; d < 3; d++)
+                moved = std::fmax(moved, std::fabs(state.centers[3 * b + d] - previous.centers[3 * b + d]));
+            for (int k = 0; k < bodies.numAxes[b]; k++)
+                for (int d = 0; d < 3; d++) {
+                    const double delta = state.axes[9 * b + 3 * k + d] - previous.axes[9 * b + 3 * k + d];
+                    change += delta * delta;
+                }
+            moved += bodies.radii[b] * std::sqrt(change);
+            const bool ok = finite(state.centers, 3 * b, 3 * b + 3) && finite(state.axes, 9 * b, 9 * b + 9) &&
+                            finite(state.momenta, 3 * b, 3 * b + 3) && finite(state.angular, 3 * b, 3 * b + 3);
+            bodyValues[b] = ok ? moved : INFINITY;
+        }
+    });
+    double largest = 0.0;
+    for (double value : bodyValues)
+        largest = std::fmax(largest, value);
+    if (!std::isfinite(largest))
+        diverged(context, integrator, "the state became non-finite");
+    if (largest > MaxStepDisplacement) {
+        char detail[128];
+        std::snprintf(detail, sizeof(detail), "a site moved up to %.3g nm in one step", largest);
+        diverged(context, integrator, detail);
+    }
+    writePositions(context);
+    computeForces(context, integrator);
+    bool ok = true;
+    forEachBody(context, [&](int first, int last) {
+        for (int b = first; b < last; b++) {
+            splittingKick(bodies, state, b, half);
+            bodyFlags[b] = finite(state.momenta, 3 * b, 3 * b + 3) && finite(state.angular, 3 * b, 3 * b + 3);
+        }
+    });
+    for (char flag : bodyFlags)
+        ok = ok && flag;
+    if (!ok)
+        diverged(context, integrator, "the forces became non-finite");
+    writeVelocities(context);
+    remember(context);
+    data.time += h;
+    data.stepCount++;
+}
+
+std::vector<double> ReferenceIntegrateAxisStepKernel::kineticEnergies(ContextImpl& context,
+                                                                      const AxisIntegrator& integrator) {
+    synchronize(context, integrator);
+    double translational = 0.0, rotational = 0.0;
+    for (int b = 0; b < bodies.getNumBodies(); b++) {
+        const double* p = &state.momenta[3 * b];
+        translational += 0.5 * (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]) / bodies.masses[b];
+        rotational += rotationalKineticEnergy(&bodies.inertia[3 * b], &state.angular[3 * b]);
+    }
+    return {translational, rotational};
+}
+
+std::vector<double> ReferenceIntegrateAxisStepKernel::bodyState(ContextImpl& context,
+                                                                const AxisIntegrator& integrator) {
+    synchronize(context, integrator);
+    std::vector<double> result;
+    for (const std::vector<double>* part : {&state.centers, &state.momenta, &state.axes, &state.angular})
+        result.insert(result.end(), part->begin(), part->end());
+    return result;
+}
+
+void ReferenceIntegrateAxisStepKernel::createCheckpoint(ContextImpl& context, std::ostream& stream) const {
+    (void) context;
+    const char flag = valid ? 1 : 0;
+    stream.write(&flag, 1);
+    for (const std::vector<double>* part : {&state.centers, &state.momenta, &state.axes, &state.angular,
+                                            &state.centerForces, &state.axisForces})
+        writeVector(stream, *part);
+}
+
+void ReferenceIntegrateAxisStepKernel::loadCheckpoint(ContextImpl& context, const AxisIntegrator& integrator,
+                                                      std::istream& stream) {
+    (void) context;
+    takeUpBodies(integrator);
+    char flag = 0;
+    stream.read(&flag, 1);
+    const std::size_t n = static_cast<std::size_t>(bodies.getNumBodies());
+    readVector(stream, state.centers, 3 * n);
+    readVector(stream, state.momenta, 3 * n);
+    readVector(stream, state.axes, 9 * n);
+    readVector(stream, state.angular, 3 * n);
+    readVector(stream, state.centerForces, 3 * n);
+    readVector(stream, state.axisForces, 9 * n);
+    valid = flag != 0;
+    // The Context's positions and velocities come from the same checkpoint: they are the body state's sites.
+    trustContext = valid;
+}
+
+} // namespace OmmAxes
