@@ -59,6 +59,7 @@ Copying or pickling the integrator raises TypeError.
 from __future__ import annotations
 
 import gc
+import sys
 import warnings
 import weakref
 import zlib
@@ -149,7 +150,30 @@ class _PermutedForces:
         return self.backend.compute_forces(self._positions)[self.order]
 
 
-class AxisIntegrator(openmm.CustomIntegrator):
+# The public classes that choose their backend when made (omm_axes.openmm.native): (module, name).
+_BACKEND_CLASSES = {
+    ("omm_axes.openmm.integrator", "AxisIntegrator"),
+    ("omm_axes.openmm.thermostats", "AxisLangevinIntegrator"),
+    ("omm_axes.openmm.thermostats", "AxisCSVRIntegrator"),
+}
+
+
+class _Backends(type(openmm.CustomIntegrator)):  # type: ignore[misc]
+    """isinstance and issubclass count the native backend's classes as the public ones they stand for."""
+
+    def __instancecheck__(cls, instance: Any) -> bool:
+        return type.__instancecheck__(cls, instance) or _stands_for(cls, type(instance))
+
+    def __subclasscheck__(cls, subclass: Any) -> bool:
+        return type.__subclasscheck__(cls, subclass) or _stands_for(cls, subclass)
+
+
+def _stands_for(public: type, candidate: type) -> bool:
+    native = sys.modules.get("omm_axes.openmm.native")  # no native class exists before it is imported
+    return native is not None and native.stands_for(public, candidate)
+
+
+class AxisIntegrator(openmm.CustomIntegrator, metaclass=_Backends):
     """Rigid-body dynamics in principal-axis coordinates (Perram & Petersen) for ``openmm.app.Simulation``.
 
     Parameters
@@ -181,6 +205,10 @@ class AxisIntegrator(openmm.CustomIntegrator):
     kernels : {"auto", "numba", "numpy"}
         The per-step work compiled with numba or the NumPy reference (see
         :class:`~omm_axes.core.dynamics.AxisDynamics`); ``"auto"`` takes numba when it can be imported.
+    backend : {"auto", "native", "python"}
+        ``"native"``: the compiled OpenMM plugin steps inside OpenMM (:mod:`omm_axes.openmm.native`;
+        method ``"splitting"``, Lagrangian form); ``"python"``: this CustomIntegrator driven from Python;
+        ``"auto"``: native when the plugin is built and has the method.
 
     Examples
     --------
@@ -204,6 +232,7 @@ class AxisIntegrator(openmm.CustomIntegrator):
         method_options: dict[str, Any] | None = None,
         bodies: Any = None,
         kernels: str = "auto",
+        backend: str = "auto",  # chosen in __new__
     ):
         resolve_kernels(kernels)  # refuses a bad choice before anything is built
         self._kernels = kernels
@@ -275,6 +304,15 @@ class AxisIntegrator(openmm.CustomIntegrator):
         self._exact_round_trip = False
         self._shapes_stored = False
         self._between_steps: list[BetweenStepAction] = []
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> Any:
+        if (cls.__module__, cls.__qualname__) in _BACKEND_CLASSES:
+            from omm_axes.openmm.native import make_native
+
+            integrator = make_native(cls.__qualname__, args, kwargs)
+            if integrator is not None:
+                return integrator  # the plugin's class: __init__ below is not called
+        return super().__new__(cls)
 
     # -- copying is refused: the Python state cannot travel -------------------------------------
 

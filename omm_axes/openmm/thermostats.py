@@ -129,7 +129,7 @@ class AxisLangevinIntegrator(_ThermostattedIntegrator):
         Rotational friction gamma_r (1/ps); by default ``frictionCoeff``.
     seed : int
         Random number seed; 0 picks one at random.
-    groups, constraint_tolerance, kernels
+    groups, constraint_tolerance, kernels, backend
         As for :class:`~omm_axes.openmm.integrator.AxisIntegrator`.
 
     Examples
@@ -154,6 +154,7 @@ class AxisLangevinIntegrator(_ThermostattedIntegrator):
         groups: Any = None,
         constraint_tolerance: float = 1e-10,
         kernels: str = "auto",
+        backend: str = "auto",  # chosen in AxisIntegrator.__new__
     ):
         thermostat = LangevinThermostat(
             to_md(temperature, "temperature", "temperature"),
@@ -217,7 +218,7 @@ class AxisCSVRIntegrator(_ThermostattedIntegrator):
         Step h (ps).
     seed : int
         Random number seed; 0 picks one at random.
-    groups, constraint_tolerance, kernels
+    groups, constraint_tolerance, kernels, backend
         As for :class:`~omm_axes.openmm.integrator.AxisIntegrator`.
     """
 
@@ -233,6 +234,7 @@ class AxisCSVRIntegrator(_ThermostattedIntegrator):
         groups: Any = None,
         constraint_tolerance: float = 1e-10,
         kernels: str = "auto",
+        backend: str = "auto",  # chosen in AxisIntegrator.__new__
     ):
         thermostat = CSVRThermostat(
             to_md(temperature, "temperature", "temperature"),
