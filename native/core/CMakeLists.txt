@@ -22,6 +22,7 @@ option(OMM_AXES_CORE_TESTS "Build the core's test library and ctest tests" ${OMM
 set(OMM_AXES_CORE_SOURCES
     src/BodyData.cpp
     src/BodySteps.cpp
+    src/BodyThermostats.cpp
 )
 add_library(OmmAxesCore STATIC ${OMM_AXES_CORE_SOURCES})
 target_include_directories(OmmAxesCore PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

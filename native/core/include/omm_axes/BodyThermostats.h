@@ -17,6 +17,7 @@
  */
 
 #include "omm_axes/BodyData.h"
+#include "omm_axes/BodySteps.h"
 #include <cstdint>
 
 namespace OmmAxes {
@@ -90,6 +91,23 @@ double csvrScale(double kinetic, double temperature, int degreesOfFreedom, doubl
 
 /** Multiply P and L of body b by alpha. */
 void scaleMomenta(BodyState& state, int body, double alpha);
+
+/** The Langevin O(h) of body b in step `step`: bodyNormals then ornsteinUhlenbeck on the state's P and L. */
+void langevinBody(const BodyData& bodies, BodyState& state, int body, double duration, double temperature,
+                  double friction, double rotationalFriction, std::uint64_t seed, std::uint64_t step);
+
+/**
+ * One step (1) of thermostats.thermostatted_step with the Langevin O: B(h/2) A(h/2) O(h) A(h/2) B(h/2), one
+ * call of siteForces; `step` is the counter of the step's draws.
+ */
+void langevinSplittingStep(const BodyData& bodies, BodyState& state, double timestep, double temperature,
+                           double friction, double rotationalFriction, std::uint64_t seed, std::uint64_t step,
+                           const SiteForceFunction& siteForces);
+
+/** One step (1) with the CSVR O (global rescaling by csvrScale over all bodies), one call of siteForces. */
+void csvrSplittingStep(const BodyData& bodies, BodyState& state, double timestep, double temperature,
+                       double relaxationTime, int degreesOfFreedom, std::uint64_t seed, std::uint64_t step,
+                       const SiteForceFunction& siteForces);
 
 } // namespace OmmAxes
 
