@@ -103,13 +103,13 @@ void siteVelocities(const BodyData& bodies, int body, const double* centerVeloci
         const double* x = &bodies.bodyCoordinates[3 * s];
         double* v = velocities + 3 * at(index, s);
         for (int d = 0; d < 3; d++)
-            v[d] = centerVelocity[d] + (x[0] * axesVelocity[d] + x[1] * axesVelocity[3 + d] +
-                                        x[2] * axesVelocity[6 + d]);
+            v[d] =
+                centerVelocity[d] + (x[0] * axesVelocity[d] + x[1] * axesVelocity[3 + d] + x[2] * axesVelocity[6 + d]);
     }
 }
 
-void generalizedForces(const BodyData& bodies, int body, const double* axes, const double* siteForces,
-                       const int* index, double* centerForce, double* axisForce) {
+void generalizedForces(const BodyData& bodies, int body, const double* axes, const double* siteForces, const int* index,
+                       double* centerForce, double* axisForce) {
     for (int d = 0; d < 3; d++) {
         centerForce[d] = 0.0;
         for (int k = 0; k < 3; k++)
@@ -347,8 +347,7 @@ void splittingSiteVelocities(const BodyData& bodies, const BodyState& state, int
     siteVelocities(bodies, body, centerVelocity, axesVelocity, velocities, index);
 }
 
-void splittingForces(const BodyData& bodies, BodyState& state, int body, const double* siteForces,
-                     const int* index) {
+void splittingForces(const BodyData& bodies, BodyState& state, int body, const double* siteForces, const int* index) {
     generalizedForces(bodies, body, &state.axes[9 * body], siteForces, index, &state.centerForces[3 * body],
                       &state.axisForces[9 * body]);
 }
@@ -384,11 +383,10 @@ void projectSiteState(const BodyData& bodies, int body, const double* positions,
                 for (int b = 0; b < 3; b++)
                     S[a][b] += w * x[a] * (r[b] - center[b]);
         }
-        double N[4][4] = {
-            {S[0][0] + S[1][1] + S[2][2], S[1][2] - S[2][1], S[2][0] - S[0][2], S[0][1] - S[1][0]},
-            {S[1][2] - S[2][1], S[0][0] - S[1][1] - S[2][2], S[0][1] + S[1][0], S[2][0] + S[0][2]},
-            {S[2][0] - S[0][2], S[0][1] + S[1][0], -S[0][0] + S[1][1] - S[2][2], S[1][2] + S[2][1]},
-            {S[0][1] - S[1][0], S[2][0] + S[0][2], S[1][2] + S[2][1], -S[0][0] - S[1][1] + S[2][2]}};
+        double N[4][4] = {{S[0][0] + S[1][1] + S[2][2], S[1][2] - S[2][1], S[2][0] - S[0][2], S[0][1] - S[1][0]},
+                          {S[1][2] - S[2][1], S[0][0] - S[1][1] - S[2][2], S[0][1] + S[1][0], S[2][0] + S[0][2]},
+                          {S[2][0] - S[0][2], S[0][1] + S[1][0], -S[0][0] + S[1][1] - S[2][2], S[1][2] + S[2][1]},
+                          {S[0][1] - S[1][0], S[2][0] + S[0][2], S[1][2] + S[2][1], -S[0][0] - S[1][1] + S[2][2]}};
         double q[4];
         largestEigenvector(N, q);
         const double norm = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);

@@ -150,8 +150,7 @@ double KineticStream::nextGamma(double shape) {
     }
 }
 
-double rescaledKineticEnergy(double kinetic, double target, int degreesOfFreedom, double decay,
-                             KineticStream& stream) {
+double rescaledKineticEnergy(double kinetic, double target, int degreesOfFreedom, double decay, KineticStream& stream) {
     const double first = stream.nextNormal();
     const double rest = degreesOfFreedom > 1 ? 2.0 * stream.nextGamma(0.5 * (degreesOfFreedom - 1)) : 0.0;
     const double perDof = target / degreesOfFreedom;

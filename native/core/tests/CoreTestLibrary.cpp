@@ -3,9 +3,9 @@
  * flat float64 arrays in the layout of BodyData.h, one body set held at a time (not thread-safe).
  */
 
+#include "CoreTestForces.h"
 #include "omm_axes/BodySteps.h"
 #include "omm_axes/BodyThermostats.h"
-#include "CoreTestForces.h"
 #include <cstdint>
 #include <exception>
 #include <stdexcept>
@@ -161,9 +161,9 @@ double oac_kinetic_energy(const double* momenta, const double* angular) {
  * thermostat = {temperature, friction, rotational friction, relaxation time, degrees of freedom}; the draws
  * of step i have the counter firstStep + i. Returns 0, or -1 with oac_last_error().
  */
-int oac_run(int scheme, int steps, double timestep, const double* force, const double* thermostat,
-            std::uint64_t seed, std::uint64_t firstStep, double* centers, double* momenta, double* axes,
-            double* angular, double* energies) {
+int oac_run(int scheme, int steps, double timestep, const double* force, const double* thermostat, std::uint64_t seed,
+            std::uint64_t firstStep, double* centers, double* momenta, double* axes, double* angular,
+            double* energies) {
     try {
         const int n = bodies.getNumBodies();
         BodyState state;
@@ -182,8 +182,8 @@ int oac_run(int scheme, int steps, double timestep, const double* force, const d
             if (scheme == 0)
                 splittingStep(bodies, state, timestep, siteForces);
             else if (scheme == 1)
-                langevinSplittingStep(bodies, state, timestep, thermostat[0], thermostat[1], thermostat[2], seed,
-                                      step, siteForces);
+                langevinSplittingStep(bodies, state, timestep, thermostat[0], thermostat[1], thermostat[2], seed, step,
+                                      siteForces);
             else if (scheme == 2)
                 csvrSplittingStep(bodies, state, timestep, thermostat[0], thermostat[3],
                                   static_cast<int>(thermostat[4]), seed, step, siteForces);
@@ -241,9 +241,8 @@ double oac_csvr_scale(double kinetic, double temperature, int dof, double durati
     return csvrScale(kinetic, temperature, dof, duration, tau, seed, step);
 }
 
-void oac_ornstein_uhlenbeck(double mass, const double* inertia, double duration, double temperature,
-                            double friction, double rotationalFriction, const double* normals, double* momentum,
-                            double* angular) {
+void oac_ornstein_uhlenbeck(double mass, const double* inertia, double duration, double temperature, double friction,
+                            double rotationalFriction, const double* normals, double* momentum, double* angular) {
     ornsteinUhlenbeck(mass, inertia, duration, temperature, friction, rotationalFriction, normals, momentum, angular);
 }
 

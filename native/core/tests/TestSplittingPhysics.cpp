@@ -120,7 +120,9 @@ BodyState randomState(const BodyData& bodies, unsigned seed, double speed) {
 }
 
 SiteForceFunction testForces(const TestForce& force) {
-    return [&force](const std::vector<double>& sites, std::vector<double>& forces) { force.forces(sites, forces); };
+    return [&force](const std::vector<double>& sites, std::vector<double>& forces) {
+        force.forces(sites, forces);
+    };
 }
 
 double maxDifference(const std::vector<double>& a, const std::vector<double>& b) {
@@ -139,8 +141,8 @@ std::vector<double> sitesOf(const BodyData& bodies, const BodyState& state) {
 
 void testFreeAsymmetricRotor() {
     BodyData bodies;
-    addBody(bodies, {3.0, 3.0, 2.0, 2.0, 1.0, 1.0}, {0.12, 0, 0, -0.12, 0, 0, 0, 0.09, 0, 0, -0.09, 0, 0, 0, 0.05, 0, 0, -0.05},
-            3);
+    addBody(bodies, {3.0, 3.0, 2.0, 2.0, 1.0, 1.0},
+            {0.12, 0, 0, -0.12, 0, 0, 0, 0.09, 0, 0, -0.09, 0, 0, 0, 0.05, 0, 0, -0.05}, 3);
     bodies.finalize();
     const TestForce none(bodies, 0.0, 0.0, 1.0);
     const SiteForceFunction forces = testForces(none);
@@ -235,8 +237,8 @@ void testSecondOrderConvergence() {
     for (int j = 0; j < 2; j++) {
         const double order = std::log2(errors[j] / errors[j + 1]);
         check(std::fabs(order - 2.0) < 0.15,
-              "splitting: site positions converge at second order, h = " + std::to_string(duration / (50 << j)),
-              order, 2.15);
+              "splitting: site positions converge at second order, h = " + std::to_string(duration / (50 << j)), order,
+              2.15);
     }
 }
 
@@ -263,8 +265,8 @@ void testReversibility() {
     const double back = std::fmax(maxDifference(state.centers, start.centers), maxDifference(state.axes, start.axes));
     check(moved > 0.05, "reversibility: the bodies moved (nm)", moved, 0.05);
     check(back < 1e-11, "reversibility: 500 steps, momenta flipped, 500 steps back (nm)", back, 1e-11);
-    const double momenta = std::fmax(maxDifference(state.momenta, start.momenta),
-                                     maxDifference(state.angular, start.angular));
+    const double momenta =
+        std::fmax(maxDifference(state.momenta, start.momenta), maxDifference(state.angular, start.angular));
     check(momenta < 1e-9, "reversibility: momenta and angular momenta recovered", momenta, 1e-9);
 }
 
@@ -274,7 +276,9 @@ void testEnergyConservation() {
     const SiteForceFunction forces = testForces(force);
     BodyState state = randomState(bodies, 11, 1.0);
     computeGeneralizedForces(bodies, state, forces);
-    auto total = [&]() { return force.energy(sitesOf(bodies, state)) + kineticEnergy(bodies, state); };
+    auto total = [&]() {
+        return force.energy(sitesOf(bodies, state)) + kineticEnergy(bodies, state);
+    };
     const double energy0 = total();
     double first = 0.0, last = 0.0;
     for (int i = 0; i < 20000; i++) {
@@ -344,20 +348,20 @@ void testProjection() {
     projected.resize(bodies.getNumBodies());
     for (int b = 0; b < bodies.getNumBodies(); b++)
         projectSiteState(bodies, b, sites.data(), velocities.data(), nullptr, projected);
-    const double positions = std::fmax(maxDifference(projected.centers, state.centers),
-                                       maxDifference(projected.axes, state.axes));
-    const double momenta = std::fmax(maxDifference(projected.momenta, state.momenta),
-                                     maxDifference(projected.angular, state.angular));
+    const double positions =
+        std::fmax(maxDifference(projected.centers, state.centers), maxDifference(projected.axes, state.axes));
+    const double momenta =
+        std::fmax(maxDifference(projected.momenta, state.momenta), maxDifference(projected.angular, state.angular));
     check(positions < 1e-13, "projection: a rigid site state gives back R and U", positions, 1e-13);
     check(momenta < 1e-11, "projection: ... and P and L", momenta, 1e-11);
 }
 
 void testPhiloxKnownAnswers() {
     // Random123's kat_vectors for philox4x64 with 10 rounds.
-    const std::uint64_t counters[3][4] = {{0, 0, 0, 0},
-                                          {~0ULL, ~0ULL, ~0ULL, ~0ULL},
-                                          {0x243f6a8885a308d3ULL, 0x13198a2e03707344ULL, 0xa4093822299f31d0ULL,
-                                           0x082efa98ec4e6c89ULL}};
+    const std::uint64_t counters[3][4] = {
+        {0, 0, 0, 0},
+        {~0ULL, ~0ULL, ~0ULL, ~0ULL},
+        {0x243f6a8885a308d3ULL, 0x13198a2e03707344ULL, 0xa4093822299f31d0ULL, 0x082efa98ec4e6c89ULL}};
     const std::uint64_t keys[3][2] = {{0, 0}, {~0ULL, ~0ULL}, {0x452821e638d01377ULL, 0xbe5466cf34e90c6cULL}};
     const std::uint64_t expected[3][4] = {
         {0x16554d9eca36314cULL, 0xdb20fe9d672d0fdcULL, 0xd7e772cee186176bULL, 0x7e68b68aec7ba23bULL},

@@ -44,8 +44,8 @@ void siteVelocities(const BodyData& bodies, int body, const double* centerVeloci
  * massless sites off its plane, F_3 is passed to the dynamical axes by the chain rule through
  * u_3 = u_1 x u_2: F_1 += u_2 x F_3, F_2 += F_3 x u_1, F_3 = 0 (RigidBodySet.generalized_forces).
  */
-void generalizedForces(const BodyData& bodies, int body, const double* axes, const double* siteForces,
-                       const int* index, double* centerForce, double* axisForce);
+void generalizedForces(const BodyData& bodies, int body, const double* axes, const double* siteForces, const int* index,
+                       double* centerForce, double* axisForce);
 
 /** Torque about the centre, tau = sum_k u_k x F_k = sum_i (r_i - R) x f_i (splitting eq. (3)). */
 void torques(const double* axes, const double* axisForce, double* torque);
@@ -132,8 +132,7 @@ void splittingSiteVelocities(const BodyData& bodies, const BodyState& state, int
                              const int* index);
 
 /** The state's generalized forces of body b from the site forces at its sites. */
-void splittingForces(const BodyData& bodies, BodyState& state, int body, const double* siteForces,
-                     const int* index);
+void splittingForces(const BodyData& bodies, BodyState& state, int body, const double* siteForces, const int* index);
 
 /**
  * The state of body b from site positions and velocities: the mass-weighted least-squares rigid motion

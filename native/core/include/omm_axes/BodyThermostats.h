@@ -79,8 +79,7 @@ private:
  *   K' = c K + (1 - c) (K_bar / N_f) (R_1^2 + S) + 2 R_1 sqrt(c (1 - c) K K_bar / N_f),
  * R_1 = stream.nextNormal(), S = 2 stream.nextGamma((N_f - 1) / 2) (0 for N_f = 1).
  */
-double rescaledKineticEnergy(double kinetic, double target, int degreesOfFreedom, double decay,
-                             KineticStream& stream);
+double rescaledKineticEnergy(double kinetic, double target, int degreesOfFreedom, double decay, KineticStream& stream);
 
 /**
  * The CSVR factor alpha = sqrt(K' / K) for the step (1 where K <= 0: a system at rest stays at rest),
