@@ -17,6 +17,7 @@
  */
 
 #include "omm_axes/BodyData.h"
+#include "omm_axes/BodySteps.h"
 #include <cstdint>
 
 namespace OmmAxes {
@@ -78,8 +79,7 @@ private:
  *   K' = c K + (1 - c) (K_bar / N_f) (R_1^2 + S) + 2 R_1 sqrt(c (1 - c) K K_bar / N_f),
  * R_1 = stream.nextNormal(), S = 2 stream.nextGamma((N_f - 1) / 2) (0 for N_f = 1).
  */
-double rescaledKineticEnergy(double kinetic, double target, int degreesOfFreedom, double decay,
-                             KineticStream& stream);
+double rescaledKineticEnergy(double kinetic, double target, int degreesOfFreedom, double decay, KineticStream& stream);
 
 /**
  * The CSVR factor alpha = sqrt(K' / K) for the step (1 where K <= 0: a system at rest stays at rest),
@@ -90,6 +90,23 @@ double csvrScale(double kinetic, double temperature, int degreesOfFreedom, doubl
 
 /** Multiply P and L of body b by alpha. */
 void scaleMomenta(BodyState& state, int body, double alpha);
+
+/** The Langevin O(h) of body b in step `step`: bodyNormals then ornsteinUhlenbeck on the state's P and L. */
+void langevinBody(const BodyData& bodies, BodyState& state, int body, double duration, double temperature,
+                  double friction, double rotationalFriction, std::uint64_t seed, std::uint64_t step);
+
+/**
+ * One step (1) of thermostats.thermostatted_step with the Langevin O: B(h/2) A(h/2) O(h) A(h/2) B(h/2), one
+ * call of siteForces; `step` is the counter of the step's draws.
+ */
+void langevinSplittingStep(const BodyData& bodies, BodyState& state, double timestep, double temperature,
+                           double friction, double rotationalFriction, std::uint64_t seed, std::uint64_t step,
+                           const SiteForceFunction& siteForces);
+
+/** One step (1) with the CSVR O (global rescaling by csvrScale over all bodies), one call of siteForces. */
+void csvrSplittingStep(const BodyData& bodies, BodyState& state, double timestep, double temperature,
+                       double relaxationTime, int degreesOfFreedom, std::uint64_t seed, std::uint64_t step,
+                       const SiteForceFunction& siteForces);
 
 } // namespace OmmAxes
 
