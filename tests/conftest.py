@@ -32,3 +32,15 @@ def body_sites(request):
 def body(body_sites) -> RigidBody:
     _, masses, positions, _ = body_sites
     return RigidBody.from_sites(masses, positions)
+
+
+@pytest.fixture(params=["python", "native"])
+def backend(request) -> str:
+    """Each integrator backend; the native one is skipped, with the reason, where the plugin is not built."""
+    if request.param == "native":
+        from omm_axes.openmm.native import native_status
+
+        available, reason = native_status()
+        if not available:
+            pytest.skip(f"native backend: {reason}")
+    return request.param

@@ -35,11 +35,13 @@ import numpy as np
 import openmm
 import openmm.unit as unit
 
+from omm_axes.core.dynamics import IntegrationError
 from omm_axes.units import BOLTZMANN, to_md
 
 __all__ = [
     "BACKENDS",
     "NATIVE_METHODS",
+    "NativeIntegrationError",
     "native_available",
     "native_status",
     "resolve_backend",
@@ -139,6 +141,17 @@ def _module() -> Any:
     return module
 
 
+class NativeIntegrationError(IntegrationError, openmm.OpenMMException):
+    """A blown-up native step: an IntegrationError (a FloatingPointError) and an ``openmm.OpenMMException``.
+
+    The plugin has undone the step: the Context holds the last good state. ``step`` is the failed step.
+    """
+
+    def __init__(self, message: str, step: int):
+        FloatingPointError.__init__(self, message)
+        self.step, self.detail = step, message
+
+
 class _NativeAxes:
     """The package's API on top of a plugin integrator (mixed into the SWIG classes below)."""
 
@@ -224,7 +237,12 @@ class _NativeAxes:
             raise ValueError(f"steps must be non-negative, got {steps}")
         if self._context_ref is None or not self.hasBodies():  # type: ignore[attr-defined]
             self._bound()
-        super().step(steps)  # type: ignore[misc]
+        try:
+            super().step(steps)  # type: ignore[misc]
+        except openmm.OpenMMException as error:
+            if "diverged" not in str(error):
+                raise
+            raise NativeIntegrationError(str(error), self._context().getStepCount() + 1) from None
 
     def computeSystemTemperature(self) -> unit.Quantity:  # OpenMM's name (its reporters call it)
         """Instantaneous temperature with the rigid bodies' degrees of freedom (used by StateDataReporter)."""
@@ -467,10 +485,6 @@ def make_native(public_name: str, args: tuple, kwargs: dict[str, Any]) -> Any:
         kwargs.pop("start_substeps", None)  # the paper scheme's start; the splitting has none
         kwargs.pop("start_intervals", None)
         return native_classes()[0](*args, **kwargs)
-    if backend != "python" and native_available() and not _module().AxisIntegrator.hasThermostats():
-        if backend == "native":
-            raise ValueError("this build of the native plugin has no thermostats: use backend='python'")
-        return None
     if resolve_backend(backend) == "python":
         return None
     index = {"AxisLangevinIntegrator": 1, "AxisCSVRIntegrator": 2}[public_name]

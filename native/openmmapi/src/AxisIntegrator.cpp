@@ -67,14 +67,6 @@ AxisIntegrator::AxisIntegrator(double stepSize, const std::string& method)
     setConstraintTolerance(1e-10);
 }
 
-bool AxisIntegrator::hasThermostats() {
-#if __has_include("omm_axes/BodyThermostats.h")
-    return true;
-#else
-    return false;
-#endif
-}
-
 AxisIntegrator::~AxisIntegrator() {
     delete bodies;
 }

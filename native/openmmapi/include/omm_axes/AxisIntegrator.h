@@ -51,8 +51,6 @@ public:
     const std::string& getMethod() const {
         return method;
     }
-    /** Whether this build has the thermostats' O step (AxisLangevinIntegrator, AxisCSVRIntegrator). */
-    static bool hasThermostats();
     /** Advance steps steps of the step size; time and step count advance as for VerletIntegrator. */
     void step(int steps) override;
 

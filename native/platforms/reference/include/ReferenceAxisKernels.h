@@ -52,6 +52,7 @@ private:
     bool valid = false;         // the body state describes the Context (else: project at the next step)
     bool trustContext = false;  // after a checkpoint: the Context's sites are the body state's
     std::vector<OpenMM::Vec3> writtenPositions, writtenVelocities;
+    std::vector<int> virtualSites;  // particles OpenMM places (their force rows are cleared)
     std::vector<char> bodyFlags;
     std::vector<double> bodyValues;
 };

@@ -1,9 +1,6 @@
 #include "ReferenceAxisKernels.h"
 #include "omm_axes/BodySteps.h"
-#if __has_include("omm_axes/BodyThermostats.h")
 #include "omm_axes/BodyThermostats.h"
-#define OMM_AXES_HAVE_THERMOSTATS 1
-#endif
 #include "openmm/OpenMMException.h"
 #include "openmm/internal/ContextImpl.h"
 #include "openmm/reference/ReferencePlatform.h"
@@ -63,7 +60,10 @@ void readVector(std::istream& stream, std::vector<T>& values, std::size_t expect
 } // namespace
 
 void ReferenceIntegrateAxisStepKernel::initialize(const System& system, const AxisIntegrator& integrator) {
-    (void) system;
+    virtualSites.clear();
+    for (int i = 0; i < system.getNumParticles(); i++)
+        if (system.isVirtualSite(i))
+            virtualSites.push_back(i);
     takeUpBodies(integrator);
 }
 
@@ -117,7 +117,12 @@ void ReferenceIntegrateAxisStepKernel::writeVelocities(ContextImpl& context) {
 
 void ReferenceIntegrateAxisStepKernel::computeForces(ContextImpl& context, const AxisIntegrator& integrator) {
     context.calcForcesAndEnergy(true, false, integrator.getIntegrationForceGroups());
-    const double* forces = flat(*platformData(context).forces);
+    std::vector<Vec3>& siteForces = *platformData(context).forces;
+    // OpenMM adds a virtual site's force to its parents and still leaves it in the site's row: the body
+    // must count it once, through the parents.
+    for (int site : virtualSites)
+        siteForces[site] = Vec3();
+    const double* forces = flat(siteForces);
     const int* index = bodies.siteParticles.data();
     forEachBody(context, [&](int first, int last) {
         for (int b = first; b < last; b++)
@@ -245,10 +250,11 @@ void ReferenceIntegrateAxisStepKernel::diverged(ContextImpl& context, const Axis
     writeVelocities(context);
     remember(context);
     ReferencePlatform::PlatformData& data = platformData(context);
-    char line[512];
+    char line[768];
     std::snprintf(line, sizeof(line),
                   "%s: the integration diverged in step %lld (t = %.6g ps, h = %.4g fs): %s; the Context holds the "
-                  "state before it; the start overlaps (minimize the energy first) or the step is too large",
+                  "state before it; the start overlaps (minimize the energy first) or the step is too large for this "
+                  "scheme (README, table 'Largest stable steps')",
                   integrator.getThermostat() == AxisThermostat::None ? "AxisIntegrator" : "AxisIntegrator (thermostatted)",
                   data.stepCount + 1, data.time, integrator.getStepSize() * 1e3, detail.c_str());
     throw OpenMMException(line);
@@ -263,12 +269,23 @@ void ReferenceIntegrateAxisStepKernel::execute(ContextImpl& context, const AxisI
     previous = state;
     forEachBody(context, [&](int first, int last) {
         for (int b = first; b < last; b++) {
+            if (bodies.numAxes[b] == 1) {
+                // A linear body's frame is rebuilt from u_1 alone at every step, as the Python scheme does
+                // (schemes/splitting.py, _state), so that the body components of L (and the thermostat's
+                // draws for them) do not depend on the completion axes the frame happens to carry.
+                double* axes = &state.axes[9 * b];
+                double* angular = &state.angular[3 * b];
+                double space[3];
+                spaceAngularMomenta(axes, angular, space);
+                linearFrame(axes);
+                for (int j = 0; j < 3; j++)
+                    angular[j] = j == 0 ? 0.0 : axes[3 * j] * space[0] + axes[3 * j + 1] * space[1] + axes[3 * j + 2] * space[2];
+            }
             splittingKick(bodies, state, b, half);
             splittingFreeFlow(bodies, state, b, thermostat == AxisThermostat::None ? h : half);
         }
     });
     if (thermostat != AxisThermostat::None) {
-#ifdef OMM_AXES_HAVE_THERMOSTATS
         const std::uint64_t seed = static_cast<std::uint64_t>(integrator.getSeedInUse());
         const std::uint64_t stepNumber = static_cast<std::uint64_t>(data.stepCount);
         const double kT = integrator.getThermostatTemperature();
@@ -306,9 +323,6 @@ void ReferenceIntegrateAxisStepKernel::execute(ContextImpl& context, const AxisI
             for (int b = first; b < last; b++)
                 splittingFreeFlow(bodies, state, b, half);
         });
-#else
-        throw OpenMMException("AxisIntegrator: this build of the plugin has no thermostats; use backend=\"python\"");
-#endif
     }
     // Divergence: a non-finite state, or a site moved further than MaxStepDisplacement.
     forEachBody(context, [&](int first, int last) {
