@@ -10,6 +10,8 @@ Contenders, all on the same propane System, platform and machine:
 ``paper``, ``splitting``, ``rk5``, ``rk4``
     :class:`~omm_axes.openmm.integrator.AxisIntegrator` with each scheme and its compiled kernels
     (numba); with the suffix ``_numpy`` (``paper_numpy``, ...) the NumPy reference implementation.
+    With the suffix ``_native`` (``splitting_native``, ``axis_langevin_native``, ``axis_csvr_native``)
+    the native backend: the compiled OpenMM plugin steps inside OpenMM (:mod:`omm_axes.openmm.native`).
     A further suffix ``@K`` steps in calls of ``step(K)``, as ``Simulation.step`` does between
     reports every K steps (``paper@1``, ``paper_numpy@10``): the per-call overhead; without it one
     call makes all the timed steps.
@@ -70,6 +72,8 @@ CONTENDERS = ("force", "verlet", "paper", "splitting", "rk5", "rk4", "numpy", "l
 INTEGRATORS = ("paper", "splitting", "rk5", "rk4")
 #: The thermostatted AxisIntegrators (the splitting scheme with a thermostat); they take _numpy and @K too.
 THERMOSTATS = ("axis_langevin", "axis_csvr")
+#: The contenders that also come as NAME_native: the native backend (the compiled plugin).
+NATIVE = ("splitting", *THERMOSTATS)
 #: The contenders that take the suffix +npt (a MonteCarloBarostat in the System).
 BAROSTATTED = ("langevin", *THERMOSTATS)
 DEFAULT_MOLECULES = (16, 250, 2000, 8192)
@@ -78,7 +82,7 @@ TEMPERATURE, FRICTION, PRESSURE, BAROSTAT_FREQUENCY = 300.0, 1.0, 1000.0, 25
 
 
 def parse_contender(contender: str) -> tuple[str, str, int | None]:
-    """(scheme or base name, kernels ``"numba"``/``"numpy"``, steps per ``step()`` call or None) of a contender.
+    """(scheme or base name, kernels ``"numba"``/``"numpy"``/``"native"``, steps per ``step()`` call or None).
 
     The suffix ``+npt`` (before any ``@K``) is accepted on :data:`BAROSTATTED` and dropped from the
     name; :func:`ensemble_of` tells it. Raises ValueError for a name that is not a contender.
@@ -86,11 +90,13 @@ def parse_contender(contender: str) -> tuple[str, str, int | None]:
     name, at, interval = contender.partition("@")
     if name.endswith("+npt"):
         name = name[: -len("+npt")]
-        if name.removesuffix("_numpy") not in BAROSTATTED:
+        if name.removesuffix("_numpy").removesuffix("_native") not in BAROSTATTED:
             raise ValueError(f"unknown contenders [{contender!r}]; +npt needs one of: {', '.join(BAROSTATTED)}")
     kernels = "numba"
     if name.endswith("_numpy") and name[: -len("_numpy")] in (*INTEGRATORS, *THERMOSTATS):
         name, kernels = name[: -len("_numpy")], "numpy"
+    elif name.endswith("_native") and name[: -len("_native")] in NATIVE:
+        name, kernels = name[: -len("_native")], "native"
     calls: int | None = None
     if at:
         if not interval.isdigit() or int(interval) < 1 or name not in (*INTEGRATORS, *THERMOSTATS):
@@ -164,12 +170,15 @@ def _stepper(contender: str, molecules: int, platform: str, cutoff: float, switc
         else:
             integrator = openmm.VerletIntegrator(h)
         integrator.setConstraintTolerance(1e-10)
-    elif contender == "axis_langevin":
-        integrator = AxisLangevinIntegrator(TEMPERATURE, FRICTION, h, seed=1, kernels=kernels)
-    elif contender == "axis_csvr":
-        integrator = AxisCSVRIntegrator(TEMPERATURE, 1.0 / FRICTION, h, seed=1, kernels=kernels)
     else:
-        integrator = AxisIntegrator(h, method=contender, kernels=kernels)
+        # "native": the plugin; otherwise the Python backend with the compiled or the NumPy kernels.
+        backend = {"backend": "native"} if kernels == "native" else {"backend": "python", "kernels": kernels}
+        if contender == "axis_langevin":
+            integrator = AxisLangevinIntegrator(TEMPERATURE, FRICTION, h, seed=1, **backend)
+        elif contender == "axis_csvr":
+            integrator = AxisCSVRIntegrator(TEMPERATURE, 1.0 / FRICTION, h, seed=1, **backend)
+        else:
+            integrator = AxisIntegrator(h, method=contender, **backend)
     simulation = make_simulation(
         system, topology, integrator, platform, positions=positions, velocities=box.velocities
     )
@@ -198,8 +207,8 @@ def _stepper(contender: str, molecules: int, platform: str, cutoff: float, switc
                 simulation.integrator.step(n % per_call)
         steps[0] += n
 
-    def evaluations() -> int:  # OpenMM's: one per step; ours: as counted by the dynamics
-        if contender in ("verlet", "langevin"):
+    def evaluations() -> int:  # OpenMM's and the plugin's: one per step; ours: as counted by the dynamics
+        if contender in ("verlet", "langevin") or kernels == "native":
             return steps[0]
         return simulation.integrator.dynamics.diagnostics()["force_evaluations"]
 

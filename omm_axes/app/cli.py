@@ -172,8 +172,8 @@ def _parser() -> argparse.ArgumentParser:
         "--contenders",
         nargs="+",
         default=["force", "verlet", "paper", "paper_numpy", "splitting", "splitting_numpy", "rk4", "numpy"],
-        help="force, verlet, numpy, or a scheme (paper, splitting, rk5, rk4) with _numpy for the NumPy path "
-        "and @K for calls of step(K)",
+        help="force, verlet, numpy, or a scheme (paper, splitting, rk5, rk4) with _numpy for the NumPy path, "
+        "_native for the compiled plugin (splitting, axis_langevin, axis_csvr), and @K for calls of step(K)",
     )
     bench.add_argument("--platform", default="CPU", help="OpenMM platform (default CPU)")
     bench.add_argument("--repetitions", type=_positive_int, default=3)

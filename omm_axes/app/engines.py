@@ -113,9 +113,12 @@ class Ensemble:
         """The OpenMM integrator of the principal-axis engine for a thermostatted ensemble."""
         from omm_axes.openmm.thermostats import AxisCSVRIntegrator, AxisLangevinIntegrator
 
+        # The run engine reads the Python engine's state (integrator.dynamics): the Python backend.
         if self.thermostat == "csvr":
-            return AxisCSVRIntegrator(self.temperature, 1.0 / self.friction, timestep, seed=self.seed)
-        return AxisLangevinIntegrator(self.temperature, self.friction, timestep, seed=self.seed)
+            return AxisCSVRIntegrator(
+                self.temperature, 1.0 / self.friction, timestep, seed=self.seed, backend="python"
+            )
+        return AxisLangevinIntegrator(self.temperature, self.friction, timestep, seed=self.seed, backend="python")
 
 
 def add_barostat(system: Any, ensemble: Ensemble) -> None:
@@ -475,7 +478,7 @@ class AxisIntegratorEngine(_SimulationEngine):
             integrator = ensemble.axis_integrator(timestep)
             add_barostat(system, ensemble)
         else:
-            integrator = AxisIntegrator(timestep, method=method, form=form, correction=correction)
+            integrator = AxisIntegrator(timestep, method=method, form=form, correction=correction, backend="python")
         self.simulation = make_simulation(
             system, topology, integrator, platform, positions=positions, velocities=model.velocities
         )

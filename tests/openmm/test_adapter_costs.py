@@ -22,7 +22,8 @@ def propane():
 
 def _simulation(propane, method, kernels="auto"):
     box, system, topology, positions = propane
-    integrator = omm_axes.AxisIntegrator(2.1 * unit.femtoseconds, method=method, kernels=kernels)
+    # What the Python backend asks of the Context (the native one steps inside OpenMM).
+    integrator = omm_axes.AxisIntegrator(2.1 * unit.femtoseconds, method=method, kernels=kernels, backend="python")
     return make_simulation(system, topology, integrator, "Reference", positions=positions, velocities=box.velocities)
 
 
