@@ -298,3 +298,23 @@ def test_isinstance_holds_for_both_backends_and_numba_is_not_imported_on_the_nat
     )
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
     assert result.stdout.split() == ["native", "False"]
+
+
+@needs_native
+@pytest.mark.parametrize("remover", [False, True])
+def test_native_takes_up_states_set_between_steps(remover):
+    # setVelocities and setPositions between steps (with and without a Force that makes the plugin
+    # compare the Context with what it wrote at every step) start the next step from what was set.
+    simulation = _propane(omm_axes.AxisIntegrator(0.002, "splitting", backend="native"), cells=1)
+    if remover:
+        simulation.system.addForce(openmm.CMMotionRemover(1))
+        simulation.context.reinitialize(preserveState=True)
+    simulation.step(10)
+    context, integrator = simulation.context, simulation.integrator
+    context.setVelocities(np.zeros((context.getSystem().getNumParticles(), 3)))
+    integrator.step(1)
+    assert integrator.kinetic_energies()["kinetic"] < 1.0  # started again from rest (kJ/mol)
+    positions = _sites(context)[0]
+    context.setPositions(positions + np.array([0.05, 0.0, 0.0]))
+    integrator.step(1)
+    assert np.abs(_sites(context)[0] - positions - np.array([0.05, 0.0, 0.0])).max() < 1e-3

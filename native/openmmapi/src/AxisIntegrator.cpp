@@ -56,7 +56,7 @@ std::vector<int> asIntegers(const std::vector<double>& values, const char* name)
 AxisIntegrator::AxisIntegrator(double stepSize, const std::string& method)
     : thermostat(AxisThermostat::None), temperature(0.0), friction(0.0), rotationalFriction(-1.0),
       relaxationTime(0.0), requestedSeed(0), seedInUse(1), method(method), bodies(new BodyData()), bodyVersion(0),
-      applyConstraints(true), removedDegreesOfFreedom(0) {
+      applyConstraints(true), removedDegreesOfFreedom(0), kernelReady(false) {
     if (method != "splitting")
         throw OpenMMException("AxisIntegrator (native): unknown method '" + method +
                               "'; the native backend has 'splitting' (the others: backend=\"python\")");
@@ -173,9 +173,17 @@ void AxisIntegrator::initialize(ContextImpl& contextRef) {
             removedDegreesOfFreedom = 3;
     kernel = context->getPlatform().createKernel(IntegrateAxisStepKernel::Name(), contextRef);
     kernel.getAs<IntegrateAxisStepKernel>().initialize(system, *this);
+    kernelReady = true;
+}
+
+void AxisIntegrator::stateChanged(State::DataType changed) {
+    if (context != nullptr && kernelReady &&
+        (changed == State::Positions || changed == State::Velocities))
+        kernel.getAs<IntegrateAxisStepKernel>().contextChanged();
 }
 
 void AxisIntegrator::cleanup() {
+    kernelReady = false;
     kernel = Kernel();
 }
 

@@ -125,6 +125,7 @@ protected:
     bool kineticEnergyRequiresForce() const override {
         return false;
     }
+    void stateChanged(OpenMM::State::DataType changed) override;
     void createCheckpoint(std::ostream& stream) const override;
     void loadCheckpoint(std::istream& stream) override;
     void serializeParameters(OpenMM::SerializationNode& node) const override;
@@ -148,6 +149,7 @@ private:
     bool applyConstraints;
     int removedDegreesOfFreedom;
     OpenMM::Kernel kernel;
+    bool kernelReady;
 };
 
 } // namespace OmmAxes

@@ -24,6 +24,8 @@ public:
     virtual void execute(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) = 0;
     /** Take up whatever changed in the Context since the last write (see AxisIntegrator.h). */
     virtual void synchronize(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) = 0;
+    /** OpenMM says the Context's positions or velocities were set (setPositions, setState, ...). */
+    virtual void contextChanged() = 0;
     /** {translational, rotational} kinetic energy (kJ/mol) of the body state. */
     virtual std::vector<double> kineticEnergies(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) = 0;
     /** Centres, momenta, axes, angular momenta as one flat array. */

@@ -25,6 +25,9 @@ public:
     void initialize(const OpenMM::System& system, const AxisIntegrator& integrator) override;
     void execute(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) override;
     void synchronize(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) override;
+    void contextChanged() override {
+        changed = true;
+    }
     std::vector<double> kineticEnergies(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) override;
     std::vector<double> bodyState(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) override;
     void createCheckpoint(OpenMM::ContextImpl& context, std::ostream& stream) const override;
@@ -51,6 +54,8 @@ private:
     int bodyVersion = -1;
     bool valid = false;         // the body state describes the Context (else: project at the next step)
     bool trustContext = false;  // after a checkpoint: the Context's sites are the body state's
+    bool changed = false;       // positions or velocities were set from outside since the last write
+    bool watch = false;         // the System has Forces that move particles between steps (barostats, ...)
     std::vector<OpenMM::Vec3> writtenPositions, writtenVelocities;
     std::vector<int> virtualSites;  // particles OpenMM places (their force rows are cleared)
     std::vector<char> bodyFlags;

@@ -1,12 +1,19 @@
 #include "ReferenceAxisKernels.h"
 #include "omm_axes/BodySteps.h"
 #include "omm_axes/BodyThermostats.h"
+#include "openmm/AndersenThermostat.h"
+#include "openmm/CMMotionRemover.h"
+#include "openmm/MonteCarloAnisotropicBarostat.h"
+#include "openmm/MonteCarloBarostat.h"
+#include "openmm/MonteCarloFlexibleBarostat.h"
+#include "openmm/MonteCarloMembraneBarostat.h"
 #include "openmm/OpenMMException.h"
 #include "openmm/internal/ContextImpl.h"
 #include "openmm/reference/ReferencePlatform.h"
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <istream>
 #include <ostream>
 
@@ -60,6 +67,18 @@ void readVector(std::istream& stream, std::vector<T>& values, std::size_t expect
 } // namespace
 
 void ReferenceIntegrateAxisStepKernel::initialize(const System& system, const AxisIntegrator& integrator) {
+    // These Forces move particles or change velocities in updateContextState without telling the
+    // integrator; with any of them the Context is compared with what was written at every step.
+    watch = false;
+    for (int i = 0; i < system.getNumForces(); i++) {
+        const Force& force = system.getForce(i);
+        if (dynamic_cast<const CMMotionRemover*>(&force) || dynamic_cast<const AndersenThermostat*>(&force) ||
+            dynamic_cast<const MonteCarloBarostat*>(&force) ||
+            dynamic_cast<const MonteCarloAnisotropicBarostat*>(&force) ||
+            dynamic_cast<const MonteCarloMembraneBarostat*>(&force) ||
+            dynamic_cast<const MonteCarloFlexibleBarostat*>(&force))
+            watch = true;
+    }
     virtualSites.clear();
     for (int i = 0; i < system.getNumParticles(); i++)
         if (system.isVirtualSite(i))
@@ -131,6 +150,8 @@ void ReferenceIntegrateAxisStepKernel::computeForces(ContextImpl& context, const
 }
 
 void ReferenceIntegrateAxisStepKernel::remember(ContextImpl& context) {
+    if (!watch)
+        return;  // changes from outside are announced by contextChanged()
     ReferencePlatform::PlatformData& data = platformData(context);
     writtenPositions = *data.positions;
     writtenVelocities = *data.velocities;
@@ -156,11 +177,13 @@ void ReferenceIntegrateAxisStepKernel::project(ContextImpl& context, const AxisI
     remember(context);
     valid = true;
     trustContext = false;
+    changed = false;
 }
 
 void ReferenceIntegrateAxisStepKernel::synchronize(ContextImpl& context, const AxisIntegrator& integrator) {
     takeUpBodies(integrator);
-    if (!valid) {
+    if (!valid || (changed && !trustContext)) {
+        // A new start (setPositions, setState, a minimization): made rigid by projection.
         project(context, integrator);
         return;
     }
@@ -168,14 +191,21 @@ void ReferenceIntegrateAxisStepKernel::synchronize(ContextImpl& context, const A
     if (trustContext) {
         remember(context);
         trustContext = false;
+        changed = false;
         return;
     }
+    if (!watch)
+        return;
     const std::vector<Vec3>& positions = *data.positions;
     const std::vector<Vec3>& velocities = *data.velocities;
     if (positions.size() != writtenPositions.size()) {
         project(context, integrator);
         return;
     }
+    const std::size_t bytes = sizeof(Vec3) * positions.size();
+    if (std::memcmp(positions.data(), writtenPositions.data(), bytes) == 0 &&
+        std::memcmp(velocities.data(), writtenVelocities.data(), bytes) == 0)
+        return;
     // Per body: 0 unchanged, bit 1 translated, bit 2 velocities shifted alike, bit 4 anything else.
     // What OpenMM's between-step Forces do to rigid molecules is a translation (MonteCarloBarostat scales
     // molecule centres) or one shift of all velocities (CMMotionRemover): taken into R and P exactly.
