@@ -208,7 +208,8 @@ class AxisIntegrator(openmm.CustomIntegrator, metaclass=_Backends):
     backend : {"auto", "native", "python"}
         ``"native"``: the compiled OpenMM plugin steps inside OpenMM (:mod:`omm_axes.openmm.native`;
         method ``"splitting"``, Lagrangian form); ``"python"``: this CustomIntegrator driven from Python;
-        ``"auto"``: native when the plugin is built and has the method.
+        ``"auto"``: native when the plugin is built and has the method. Not given: ``$OMM_AXES_BACKEND``,
+        else ``"auto"``.
 
     Examples
     --------
@@ -232,7 +233,7 @@ class AxisIntegrator(openmm.CustomIntegrator, metaclass=_Backends):
         method_options: dict[str, Any] | None = None,
         bodies: Any = None,
         kernels: str = "auto",
-        backend: str = "auto",  # chosen in __new__
+        backend: str | None = None,  # chosen in __new__
     ):
         resolve_kernels(kernels)  # refuses a bad choice before anything is built
         self._kernels = kernels
@@ -304,6 +305,9 @@ class AxisIntegrator(openmm.CustomIntegrator, metaclass=_Backends):
         self._exact_round_trip = False
         self._shapes_stored = False
         self._between_steps: list[BetweenStepAction] = []
+
+    #: The native backend's classes (omm_axes.openmm.native) say "native".
+    backend = "python"
 
     def __new__(cls, *args: Any, **kwargs: Any) -> Any:
         if (cls.__module__, cls.__qualname__) in _BACKEND_CLASSES:

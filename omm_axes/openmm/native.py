@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import gc
 import importlib
+import os
 import sys
 import weakref
 from functools import lru_cache
@@ -40,6 +41,7 @@ from omm_axes.units import BOLTZMANN, to_md
 
 __all__ = [
     "BACKENDS",
+    "DEFAULT_BACKEND",
     "NATIVE_METHODS",
     "NativeIntegrationError",
     "native_available",
@@ -51,6 +53,9 @@ __all__ = [
 BACKENDS = ("auto", "native", "python")
 #: The schemes the plugin implements (the others: backend="python").
 NATIVE_METHODS = ("splitting",)
+
+#: The backend of integrators made without ``backend=``: ``$OMM_AXES_BACKEND``, else "auto".
+DEFAULT_BACKEND = os.environ.get("OMM_AXES_BACKEND", "auto")
 
 _LIBRARY_DIR = Path(__file__).resolve().parent.parent / "_native"
 _PLUGIN = "libOmmAxesPluginReference.so"
@@ -300,21 +305,21 @@ class _NativeAxes:
     def diagnostics(self) -> dict[str, Any]:
         """Kinetic energy split, temperatures and degrees of freedom, as :meth:`AxisIntegrator.diagnostics`.
 
-        The splitting keeps the axes orthonormal by construction (exact rotations), so the constraint
-        deviation is measured on the body state (``max_deviation``: max |u_i.u_j - delta_ij| now).
+        ``constraint_deviation`` is max |u_i.u_j - delta_ij| of the axes now, ``max_constraint_deviation``
+        its largest after any step since the start (the splitting keeps the axes orthonormal by construction:
+        round-off); the plugin has no section-4 correction to report on.
         """
         context = self._bound()
-        state = self.body_state()
-        axes = state["axes"]
-        gram = np.einsum("bid,bjd->bij", axes, axes) - np.eye(3)
-        n_bodies = len(axes)
+        deviation, max_deviation = self.getConstraintDeviations()  # type: ignore[attr-defined]
+        n_bodies = int(self.getNumBodies())  # type: ignore[attr-defined]
         kinetic = self.kinetic_energies()
         removed = int(self.getRemovedDegreesOfFreedom())  # type: ignore[attr-defined]
         total_dof = int(self.getDegreesOfFreedom()) + removed  # type: ignore[attr-defined]
         result: dict[str, Any] = {
             "backend": "native",
             "method": self.getMethod(),  # type: ignore[attr-defined]
-            "max_deviation": float(np.abs(gram).max(initial=0.0)),
+            "constraint_deviation": float(deviation),
+            "max_constraint_deviation": float(max_deviation),
             "step_count": context.getStepCount(),
             **kinetic,
             "temperature": self.computeSystemTemperature().value_in_unit(unit.kelvin),
@@ -462,12 +467,12 @@ def __getattr__(name: str) -> Any:
 def make_native(public_name: str, args: tuple, kwargs: dict[str, Any]) -> Any:
     """The native integrator for the public class ``public_name`` with its own arguments, or None for Python.
 
-    ``kwargs`` holds ``backend``; options that only the Python backend has (``kernels``, ``form``,
+    ``kwargs`` holds ``backend`` (default :data:`DEFAULT_BACKEND`); options that only the Python backend has (``kernels``, ``form``,
     ``correction``, the paper scheme's start) are accepted where their values change nothing in the
     splitting, and refused otherwise with one line naming the Python backend.
     """
     kwargs = dict(kwargs)
-    backend = kwargs.pop("backend", "auto")
+    backend = kwargs.pop("backend", None) or DEFAULT_BACKEND
     kernels = kwargs.pop("kernels", "auto")
     from omm_axes.core.kernels import KERNELS
 

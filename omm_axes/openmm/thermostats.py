@@ -154,7 +154,7 @@ class AxisLangevinIntegrator(_ThermostattedIntegrator):
         groups: Any = None,
         constraint_tolerance: float = 1e-10,
         kernels: str = "auto",
-        backend: str = "auto",  # chosen in AxisIntegrator.__new__
+        backend: str | None = None,  # chosen in AxisIntegrator.__new__
     ):
         thermostat = LangevinThermostat(
             to_md(temperature, "temperature", "temperature"),
@@ -234,7 +234,7 @@ class AxisCSVRIntegrator(_ThermostattedIntegrator):
         groups: Any = None,
         constraint_tolerance: float = 1e-10,
         kernels: str = "auto",
-        backend: str = "auto",  # chosen in AxisIntegrator.__new__
+        backend: str | None = None,  # chosen in AxisIntegrator.__new__
     ):
         thermostat = CSVRThermostat(
             to_md(temperature, "temperature", "temperature"),

@@ -13,10 +13,19 @@ import pytest
 from openmm import unit
 from openmm.app import Simulation
 
-from omm_axes import AxisIntegrator
+import omm_axes
 from omm_axes.models.propane import build_propane
 from omm_axes.openmm.between_steps import BAR, MonteCarloVolumeMove
 from omm_axes.units import BOLTZMANN
+
+
+def AxisIntegrator(*args, **kwargs):  # noqa: N802 (stands for the class)
+    """The Python backend, whose between-step actions (omm_axes.openmm.between_steps) this module tests.
+
+    On the native backend OpenMM applies these Forces itself (tests/openmm/test_native.py).
+    """
+    return omm_axes.AxisIntegrator(*args, backend="python", **kwargs)
+
 
 REFERENCE = "Reference"
 

@@ -299,24 +299,25 @@ def test_the_same_settings_check_as_the_dynamics(options, message):
 def test_storage_is_sized_from_the_settings(method, variant):
     """2 state slots, plus per history row 1 slot (positions, 3 per particle) or 2 (states, 6)."""
     options = {} if variant is None else {"method_options": {"variant": variant}}
-    integrator = omm_axes.AxisIntegrator(0.002, method=method, **options)
+    integrator = omm_axes.AxisIntegrator(0.002, method=method, backend="python", **options)  # its CustomIntegrator
     names = [integrator.getPerDofVariableName(k) for k in range(integrator.getNumPerDofVariables())]
     stores = [name for name in names if name.startswith("axes_store")]
     rows = {"gear": 8, "adams": 8, None: 1 if method == "splitting" else 0}[variant]  # max(8, 4 * 2)
     assert len(stores) == 2 + {"gear": 1, "adams": 2, None: 2}[variant] * rows
 
 
-def test_splitting_runs_in_a_simulation(propane):
-    simulation = _simulation(propane, omm_axes.AxisIntegrator(4.2 * unit.femtoseconds, method="splitting"))
+def test_splitting_runs_in_a_simulation(propane, backend):
+    integrator = omm_axes.AxisIntegrator(4.2 * unit.femtoseconds, method="splitting", backend=backend)
+    simulation = _simulation(propane, integrator)
     energies = []
     for _ in range(4):
         simulation.step(5)
         state = simulation.context.getState(getEnergy=True)
         total = state.getKineticEnergy() + state.getPotentialEnergy()
         energies.append(total.value_in_unit(unit.kilojoule_per_mole))
-    dynamics = simulation.integrator.dynamics
-    assert dynamics.method == "splitting" and simulation.currentStep == 20
-    assert dynamics.diagnostics()["force_evaluations"] == 21
+    assert simulation.currentStep == 20 and simulation.integrator.diagnostics()["method"] == "splitting"
+    if backend == "python":
+        assert simulation.integrator.dynamics.diagnostics()["force_evaluations"] == 21
     assert np.ptp(energies) < 2e-3 * abs(energies[0])
     np.testing.assert_allclose(_bond_lengths(_positions(simulation)), _bond_lengths(propane[0].positions), atol=1e-12)
 

@@ -75,7 +75,7 @@ def test_native_splitting_matches_python_to_1e_12_nm_after_200_steps(kind):
     (native_context, native), (python_context, python) = _pair(
         kind, lambda backend: omm_axes.AxisIntegrator(1.0 * unit.femtoseconds, "splitting", backend=backend)
     )
-    assert native.backend == "native" and not hasattr(python, "getBodyState")
+    assert native.backend == "native" and python.backend == "python"
     native.step(200)
     python.step(200)
     (x_native, v_native), (x_python, v_python) = _sites(native_context), _sites(python_context)
@@ -93,7 +93,7 @@ def test_native_splitting_matches_python_to_1e_12_nm_after_200_steps(kind):
 @pytest.mark.parametrize(
     ("name", "make"),
     [
-        ("langevin", lambda b: omm_axes.AxisLangevinIntegrator(300, 5.0, 0.002, rotational_friction=2.0, seed=7, backend=b)),
+        ("langevin", lambda b: omm_axes.AxisLangevinIntegrator(300, 5, 0.002, rotational_friction=2, seed=7, backend=b)),  # noqa: E501
         ("csvr", lambda b: omm_axes.AxisCSVRIntegrator(300, 0.05, 0.002, seed=7, backend=b)),
     ],
 )  # fmt: skip

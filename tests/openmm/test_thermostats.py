@@ -18,6 +18,14 @@ from omm_axes.units import BOLTZMANN
 REFERENCE = openmm.Platform.getPlatformByName("Reference")
 
 
+@pytest.fixture(autouse=True)
+def _on_each_backend(backend, monkeypatch):
+    """Every test here runs on both backends: integrators made without backend= take the test's."""
+    from omm_axes.openmm import native
+
+    monkeypatch.setattr(native, "DEFAULT_BACKEND", backend)
+
+
 @pytest.fixture(scope="module")
 def propane():
     box = build_propane(cells=2, temperature=300.0, seed=1)
@@ -137,8 +145,9 @@ def test_a_checkpoint_of_another_kind_of_integrator_is_refused_in_one_line(propa
     first.step(3)
     checkpoint = first.context.createCheckpoint()
     other = _simulation(propane, loader())
-    other.context.loadCheckpoint(checkpoint)
-    with pytest.raises(ValueError, match="saved with another kind of integrator") as error:
+    # The Python backend refuses at the next step, the native one as the checkpoint is loaded.
+    with pytest.raises((ValueError, openmm.OpenMMException), match="saved with another kind of integrator") as error:
+        other.context.loadCheckpoint(checkpoint)
         other.step(1)
     assert "\n" not in str(error.value)
 
@@ -167,7 +176,8 @@ def test_csvr_counts_the_degrees_of_freedom_of_the_integrator(propane):
     simulation = _simulation(propane, integrator, with_remover)
     simulation.step(1)
     assert integrator.degrees_of_freedom == 6 * 16 - 3
-    assert integrator._thermostat.degrees_of_freedom == 6 * 16 - 3
+    if integrator.backend == "python":
+        assert integrator._thermostat.degrees_of_freedom == 6 * 16 - 3  # the count the Python step uses
     assert integrator.diagnostics()["degrees_of_freedom_translational"] == 45
 
 

@@ -222,6 +222,11 @@ std::vector<double> AxisIntegrator::getKineticEnergies() {
     return kernel.getAs<IntegrateAxisStepKernel>().kineticEnergies(*context, *this);
 }
 
+std::vector<double> AxisIntegrator::getConstraintDeviations() {
+    checkBound();
+    return kernel.getAs<IntegrateAxisStepKernel>().constraintDeviations(*context, *this);
+}
+
 std::vector<double> AxisIntegrator::getBodyState() {
     checkBound();
     return kernel.getAs<IntegrateAxisStepKernel>().bodyState(*context, *this);
@@ -261,9 +266,10 @@ void AxisIntegrator::loadCheckpoint(std::istream& stream) {
     std::vector<char> type;
     readVector(stream, type);
     if (std::string(type.begin(), type.end()) != getTypeName())
-        throw OpenMMException("AxisIntegrator: this checkpoint was saved by " + std::string(type.begin(), type.end()) +
-                              ", not " + getTypeName() + "; load it into a " + std::string(type.begin(), type.end()) +
-                              " or take positions and velocities from a state with context.setState");
+        throw OpenMMException("AxisIntegrator: this checkpoint was saved with another kind of integrator (" +
+                              std::string(type.begin(), type.end()) + ") than this " + getTypeName() +
+                              ": load it into the integrator that saved it, or take only positions and velocities "
+                              "from a state file with context.setState");
     double parameters[4];
     stream.read(reinterpret_cast<char*>(parameters), sizeof(parameters));
     temperature = parameters[0];

@@ -85,6 +85,8 @@ public:
     }
     /** {translational, rotational} kinetic energy of the bodies (kJ/mol), after taking up the Context's state. */
     std::vector<double> getKineticEnergies();
+    /** {max |u_i.u_j - delta_ij| over the dynamical axes now, its largest after any step since the start}. */
+    std::vector<double> getConstraintDeviations();
     /**
      * The body state as one flat array: centres (3 n), momenta (3 n), axes (9 n), body-frame angular momenta
      * (3 n), after taking up the Context's state.

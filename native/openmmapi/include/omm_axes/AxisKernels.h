@@ -28,6 +28,8 @@ public:
     virtual void contextChanged() = 0;
     /** {translational, rotational} kinetic energy (kJ/mol) of the body state. */
     virtual std::vector<double> kineticEnergies(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) = 0;
+    /** {max |u_i.u_j - delta_ij| of the state now, its largest after any step since the start}. */
+    virtual std::vector<double> constraintDeviations(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) = 0;
     /** Centres, momenta, axes, angular momenta as one flat array. */
     virtual std::vector<double> bodyState(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) = 0;
     virtual void createCheckpoint(OpenMM::ContextImpl& context, std::ostream& stream) const = 0;

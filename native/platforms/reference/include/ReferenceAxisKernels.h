@@ -30,6 +30,7 @@ public:
     }
     std::vector<double> kineticEnergies(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) override;
     std::vector<double> bodyState(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) override;
+    std::vector<double> constraintDeviations(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) override;
     void createCheckpoint(OpenMM::ContextImpl& context, std::ostream& stream) const override;
     void loadCheckpoint(OpenMM::ContextImpl& context, const AxisIntegrator& integrator,
                         std::istream& stream) override;
@@ -45,6 +46,8 @@ private:
     void computeForces(OpenMM::ContextImpl& context, const AxisIntegrator& integrator);
     /** Keep what the Context now holds, to recognise at the next step what others changed. */
     void remember(OpenMM::ContextImpl& context);
+    /** max |u_i.u_j - delta_ij| over the dynamical axes of body b. */
+    double deviation(int body) const;
     /** Undo a failed step and throw the one-line error. */
     [[noreturn]] void diverged(OpenMM::ContextImpl& context, const AxisIntegrator& integrator,
                                const std::string& detail);
@@ -59,7 +62,8 @@ private:
     std::vector<OpenMM::Vec3> writtenPositions, writtenVelocities;
     std::vector<int> virtualSites;  // particles OpenMM places (their force rows are cleared)
     std::vector<char> bodyFlags;
-    std::vector<double> bodyValues;
+    std::vector<double> bodyValues, bodyDeviations;
+    double maxDeviation = 0.0;
 };
 
 } // namespace OmmAxes

@@ -23,6 +23,8 @@ namespace OmmAxes {
 
 namespace {
 
+/** Axes this far from orthonormal after a step have diverged (omm_axes.core.dynamics). */
+constexpr double MaxDeviation = 1e-2;
 /** A step that moves any site further than this (nm) has left molecular dynamics (omm_axes.core.dynamics). */
 constexpr double MaxStepDisplacement = 0.1;
 /** Sites of a body displaced alike to within this (nm) were moved rigidly by translation (a barostat). */
@@ -111,6 +113,8 @@ void ReferenceIntegrateAxisStepKernel::takeUpBodies(const AxisIntegrator& integr
     previous = state;
     bodyFlags.assign(bodies.getNumBodies(), 0);
     bodyValues.assign(bodies.getNumBodies(), 0.0);
+    bodyDeviations.assign(bodies.getNumBodies(), 0.0);
+    maxDeviation = 0.0;
     valid = false;
     trustContext = false;
 }
@@ -178,6 +182,7 @@ void ReferenceIntegrateAxisStepKernel::project(ContextImpl& context, const AxisI
     valid = true;
     trustContext = false;
     changed = false;
+    maxDeviation = 0.0;  // a new start, as the Python backend's diagnostics restart
 }
 
 void ReferenceIntegrateAxisStepKernel::synchronize(ContextImpl& context, const AxisIntegrator& integrator) {
@@ -369,13 +374,23 @@ void ReferenceIntegrateAxisStepKernel::execute(ContextImpl& context, const AxisI
             const bool ok = finite(state.centers, 3 * b, 3 * b + 3) && finite(state.axes, 9 * b, 9 * b + 9) &&
                             finite(state.momenta, 3 * b, 3 * b + 3) && finite(state.angular, 3 * b, 3 * b + 3);
             bodyValues[b] = ok ? moved : INFINITY;
+            bodyDeviations[b] = deviation(b);
         }
     });
-    double largest = 0.0;
-    for (double value : bodyValues)
-        largest = std::fmax(largest, value);
+    double largest = 0.0, deviated = 0.0;
+    for (int b = 0; b < bodies.getNumBodies(); b++) {
+        largest = std::fmax(largest, bodyValues[b]);
+        deviated = std::fmax(deviated, bodyDeviations[b]);
+    }
     if (!std::isfinite(largest))
         diverged(context, integrator, "the state became non-finite");
+    if (deviated > MaxDeviation) {
+        char detail[128];
+        std::snprintf(detail, sizeof(detail), "the axes came out %.2g from orthonormal (max |u_i.u_j - delta_ij|)",
+                      deviated);
+        diverged(context, integrator, detail);
+    }
+    maxDeviation = std::fmax(maxDeviation, deviated);
     if (largest > MaxStepDisplacement) {
         char detail[128];
         std::snprintf(detail, sizeof(detail), "a site moved up to %.3g nm in one step", largest);
@@ -412,6 +427,26 @@ std::vector<double> ReferenceIntegrateAxisStepKernel::kineticEnergies(ContextImp
     return {translational, rotational};
 }
 
+double ReferenceIntegrateAxisStepKernel::deviation(int body) const {
+    const double* axes = &state.axes[9 * body];
+    double largest = 0.0;
+    for (int i = 0; i < bodies.numAxes[body]; i++)
+        for (int j = i; j < bodies.numAxes[body]; j++) {
+            const double dot = axes[3 * i] * axes[3 * j] + axes[3 * i + 1] * axes[3 * j + 1] + axes[3 * i + 2] * axes[3 * j + 2];
+            largest = std::fmax(largest, std::fabs(dot - (i == j ? 1.0 : 0.0)));
+        }
+    return largest;
+}
+
+std::vector<double> ReferenceIntegrateAxisStepKernel::constraintDeviations(ContextImpl& context,
+                                                                          const AxisIntegrator& integrator) {
+    synchronize(context, integrator);
+    double now = 0.0;
+    for (int b = 0; b < bodies.getNumBodies(); b++)
+        now = std::fmax(now, deviation(b));
+    return {now, std::fmax(now, maxDeviation)};
+}
+
 std::vector<double> ReferenceIntegrateAxisStepKernel::bodyState(ContextImpl& context,
                                                                 const AxisIntegrator& integrator) {
     synchronize(context, integrator);
@@ -425,6 +460,7 @@ void ReferenceIntegrateAxisStepKernel::createCheckpoint(ContextImpl& context, st
     (void) context;
     const char flag = valid ? 1 : 0;
     stream.write(&flag, 1);
+    stream.write(reinterpret_cast<const char*>(&maxDeviation), sizeof(maxDeviation));
     for (const std::vector<double>* part : {&state.centers, &state.momenta, &state.axes, &state.angular,
                                             &state.centerForces, &state.axisForces})
         writeVector(stream, *part);
@@ -436,6 +472,7 @@ void ReferenceIntegrateAxisStepKernel::loadCheckpoint(ContextImpl& context, cons
     takeUpBodies(integrator);
     char flag = 0;
     stream.read(&flag, 1);
+    stream.read(reinterpret_cast<char*>(&maxDeviation), sizeof(maxDeviation));
     const std::size_t n = static_cast<std::size_t>(bodies.getNumBodies());
     readVector(stream, state.centers, 3 * n);
     readVector(stream, state.momenta, 3 * n);
