@@ -467,8 +467,9 @@ def __getattr__(name: str) -> Any:
 def make_native(public_name: str, args: tuple, kwargs: dict[str, Any]) -> Any:
     """The native integrator for the public class ``public_name`` with its own arguments, or None for Python.
 
-    ``kwargs`` holds ``backend`` (default :data:`DEFAULT_BACKEND`); options that only the Python backend has (``kernels``, ``form``,
-    ``correction``, the paper scheme's start) are accepted where their values change nothing in the
+    ``kwargs`` holds ``backend`` (default :data:`DEFAULT_BACKEND`); options that only the Python backend
+    has (``kernels``, ``form``, ``correction``, the paper scheme's start) are accepted where their values
+    change nothing in the
     splitting, and refused otherwise with one line naming the Python backend.
     """
     kwargs = dict(kwargs)

@@ -23,6 +23,11 @@ from omm_axes.openmm import IntegrationError, load_state
 SCHEMES = [("paper", "lagrangian"), ("paper", "hamiltonian"), ("rk4", "lagrangian")]
 
 
+def _integrator(backend: str, timestep, **options) -> AxisIntegrator:
+    """The backend's integrator: the paper scheme on the Python backend, the splitting (its only one) natively."""
+    return AxisIntegrator(timestep, "paper" if backend == "python" else "splitting", backend=backend, **options)
+
+
 def _simulation(integrator, cells: int = 1, seed: int = 0, platform: str = "Reference") -> tuple[Simulation, object]:
     box = build_propane(cells=cells, temperature=300.0, seed=seed)
     system, topology, positions = box.to_openmm(cutoff=0.4 if cells == 1 else 0.9, switch_distance=None)
@@ -68,11 +73,11 @@ def test_set_step_size_takes_effect_at_once(method, form):
     assert changed.integrator.getStepSize().value_in_unit(unit.femtoseconds) == pytest.approx(1.0)
 
 
-def test_set_step_size_before_the_first_step():
-    changed, _ = _simulation(AxisIntegrator(2.1 * unit.femtoseconds))
+def test_set_step_size_before_the_first_step(backend):
+    changed, _ = _simulation(_integrator(backend, 2.1 * unit.femtoseconds))
     changed.integrator.setStepSize(1.0 * unit.femtoseconds)
     changed.step(10)
-    reference, _ = _simulation(AxisIntegrator(1.0 * unit.femtoseconds))
+    reference, _ = _simulation(_integrator(backend, 1.0 * unit.femtoseconds))
     reference.step(10)
     np.testing.assert_array_equal(_site_state(changed)[0], _site_state(reference)[0])
 
@@ -98,7 +103,7 @@ def test_checkpoint_loaded_with_other_settings_continues_from_its_state(tmp_path
 
 
 @pytest.mark.parametrize("saved_with", ["verlet", "langevin"])
-def test_state_of_another_integrator_loads(tmp_path, saved_with):
+def test_state_of_another_integrator_loads(tmp_path, saved_with, backend):
     # Equilibrate with OpenMM's integrator, save the state, continue with this one.
     if saved_with == "verlet":
         integrator = openmm.VerletIntegrator(1.0 * unit.femtoseconds)
@@ -109,7 +114,7 @@ def test_state_of_another_integrator_loads(tmp_path, saved_with):
     path = tmp_path / "state.xml"
     other.saveState(str(path))
     positions, velocities, time = _site_state(other)
-    simulation, _ = _simulation(AxisIntegrator(2.1 * unit.femtoseconds))
+    simulation, _ = _simulation(_integrator(backend, 2.1 * unit.femtoseconds))
     load_state(simulation.context, str(path))
     got = _site_state(simulation)
     np.testing.assert_array_equal(got[0], positions)
@@ -127,8 +132,8 @@ def _overlapping(integrator) -> Simulation:
     return simulation
 
 
-def test_blow_up_raises_one_error_and_keeps_the_last_good_state():
-    simulation = _overlapping(AxisIntegrator(2.1 * unit.femtoseconds))
+def test_blow_up_raises_one_error_and_keeps_the_last_good_state(backend):
+    simulation = _overlapping(_integrator(backend, 2.1 * unit.femtoseconds))
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no RuntimeWarning of NumPy on the way
         with pytest.raises(IntegrationError) as raised:
@@ -147,11 +152,13 @@ def test_blow_up_raises_one_error_and_keeps_the_last_good_state():
     assert np.isfinite(_site_state(simulation)[0]).all()
 
 
-def test_too_large_a_step_on_cpu_keeps_the_last_good_state():
+def test_too_large_a_step_on_cpu_keeps_the_last_good_state(backend):
     # 16 molecules at 20 fs, ten times the paper's step: the scheme diverges within a few steps
     # (OpenMM's step 10 with this start). Stepped one at a time, the failing call must leave in the
-    # Context exactly what it held before it (positions, velocities, step count), all finite.
-    simulation, _ = _simulation(AxisIntegrator(20 * unit.femtoseconds), cells=2, platform="CPU")
+    # Context exactly what it held before it (positions, velocities, step count), all finite. The
+    # splitting (the native backend's) is stable at 20 and 30 fs here and diverges at 40 fs (step 58).
+    h = (20 if backend == "python" else 40) * unit.femtoseconds
+    simulation, _ = _simulation(_integrator(backend, h), cells=2, platform="CPU")
     for _ in range(100):
         before = _site_state(simulation)
         steps_before = simulation.context.getStepCount()
@@ -167,7 +174,7 @@ def test_too_large_a_step_on_cpu_keeps_the_last_good_state():
     assert after[2] == before[2] and simulation.context.getStepCount() == steps_before
     assert math.isfinite(_total_energy(simulation))
     # A run of many steps in one call stops at the same last good step, with nothing non-finite.
-    simulation, _ = _simulation(AxisIntegrator(20 * unit.femtoseconds), cells=2, platform="CPU")
+    simulation, _ = _simulation(_integrator(backend, h), cells=2, platform="CPU")
     with pytest.raises(IntegrationError) as raised:
         simulation.step(100)
     assert simulation.context.getStepCount() == steps_before
@@ -179,7 +186,7 @@ def test_too_large_a_step_on_cpu_keeps_the_last_good_state():
 
 
 @pytest.mark.parametrize("platform", ["Reference", "CPU"])
-def test_checkpoint_continuation_by_platform(tmp_path, platform):
+def test_checkpoint_continuation_by_platform(tmp_path, platform, backend):
     # Reference continues bit for bit. OpenMM does not promise that on the CPU platform, for its own
     # VerletIntegrator neither (differences near 1e-8 nm after 200 steps have been seen), so there the
     # continuation is held to agree with the uninterrupted run as closely as Verlet's does.
@@ -199,8 +206,8 @@ def test_checkpoint_continuation_by_platform(tmp_path, platform):
             simulation.step(200 - split)
         return _site_state(simulation)[0]
 
-    straight = run(AxisIntegrator(2.1 * unit.femtoseconds))
-    resumed = run(AxisIntegrator(2.1 * unit.femtoseconds), split=100)
+    straight = run(_integrator(backend, 2.1 * unit.femtoseconds))
+    resumed = run(_integrator(backend, 2.1 * unit.femtoseconds), split=100)
     difference = float(np.abs(straight - resumed).max())
     if platform == "Reference":
         assert difference == 0.0
@@ -225,7 +232,8 @@ def test_between_step_forces_are_refused_not_ignored(force):
     system, topology, positions = box.to_openmm(cutoff=0.4)
     made = force()
     system.addForce(made)
-    integrator = AxisIntegrator(2.1 * unit.femtoseconds)
+    # The Python backend's limit: the native one leaves every barostat to OpenMM (tests/openmm/test_native.py).
+    integrator = AxisIntegrator(2.1 * unit.femtoseconds, backend="python")
     simulation = Simulation(topology, system, integrator, openmm.Platform.getPlatformByName("Reference"))
     simulation.context.setPositions(positions)
     with pytest.raises(ValueError, match=type(made).__name__) as raised:
