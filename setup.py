@@ -3,8 +3,8 @@
 The plugin is a CMake project (native/CMakeLists.txt) compiled with the machine's C++ compiler and the
 ``cmake`` and ``swig`` of the build requirements, against the ``openmm`` wheel. Its libraries and SWIG
 module go into ``omm_axes/_native`` (in place for an editable install). When it cannot be built (no
-compiler, a failed build), the install goes on without it and the Python backend is used; one line says
-so, and ``omm_axes/_native/build_log.txt`` holds the build's output.
+compiler, a failed build, or ``OMM_AXES_BUILD_NATIVE=0``), the install goes on without it and the Python
+backend is used; one line says so, and ``omm_axes/_native/build_log.txt`` holds the build's output.
 """
 
 from __future__ import annotations
@@ -54,6 +54,9 @@ class BuildNativePlugin(build_ext):
         output = self._output_dir(extension)
         output.mkdir(parents=True, exist_ok=True)
         log_path = output / "build_log.txt"
+        if os.environ.get("OMM_AXES_BUILD_NATIVE", "1") == "0":
+            self._skip("OMM_AXES_BUILD_NATIVE=0")
+            return
         missing = [
             name
             for name, found in (

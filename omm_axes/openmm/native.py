@@ -509,3 +509,18 @@ def stands_for(public: type, candidate: type) -> bool:
     if name == ("omm_axes.openmm.thermostats", "AxisCSVRIntegrator"):
         return issubclass(candidate, _CLASSES[2])
     return False
+
+
+def main() -> int:
+    """``python -m omm_axes.openmm.native``: one line saying whether the native backend can be used."""
+    available, reason = native_status()
+    print(
+        "omm_axes: the native plugin is built and loaded"
+        if available
+        else f"omm_axes: {reason}; the Python backend is used"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
