@@ -46,6 +46,10 @@ private:
     void computeForces(OpenMM::ContextImpl& context, const AxisIntegrator& integrator);
     /** Keep what the Context now holds, to recognise at the next step what others changed. */
     void remember(OpenMM::ContextImpl& context);
+    /** The per-body parts of a step (see execute). */
+    void keepBody(int body);
+    void firstHalf(int body, double half, double flow);
+    void checkAndPlace(int body, double* positions);
     /** max |u_i.u_j - delta_ij| over the dynamical axes of body b. */
     double deviation(int body) const;
     /** Undo a failed step and throw the one-line error. */

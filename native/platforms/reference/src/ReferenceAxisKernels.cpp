@@ -295,88 +295,110 @@ void ReferenceIntegrateAxisStepKernel::diverged(ContextImpl& context, const Axis
     throw OpenMMException(line);
 }
 
+void ReferenceIntegrateAxisStepKernel::keepBody(int b) {
+    // The state before the step, body by body (undone from it if the step fails).
+    std::copy_n(&state.centers[3 * b], 3, &previous.centers[3 * b]);
+    std::copy_n(&state.momenta[3 * b], 3, &previous.momenta[3 * b]);
+    std::copy_n(&state.axes[9 * b], 9, &previous.axes[9 * b]);
+    std::copy_n(&state.angular[3 * b], 3, &previous.angular[3 * b]);
+    std::copy_n(&state.centerForces[3 * b], 3, &previous.centerForces[3 * b]);
+    std::copy_n(&state.axisForces[9 * b], 9, &previous.axisForces[9 * b]);
+}
+
+void ReferenceIntegrateAxisStepKernel::firstHalf(int b, double half, double flow) {
+    keepBody(b);
+    if (bodies.numAxes[b] == 1) {
+        // A linear body's frame is rebuilt from u_1 alone at every step, as the Python scheme does
+        // (schemes/splitting.py, _state), so that the body components of L (and the thermostat's
+        // draws for them) do not depend on the completion axes the frame happens to carry.
+        double* axes = &state.axes[9 * b];
+        double* angular = &state.angular[3 * b];
+        double space[3];
+        spaceAngularMomenta(axes, angular, space);
+        linearFrame(axes);
+        angular[0] = 0.0;
+        for (int j = 1; j < 3; j++)
+            angular[j] = axes[3 * j] * space[0] + axes[3 * j + 1] * space[1] + axes[3 * j + 2] * space[2];
+    }
+    splittingKick(bodies, state, b, half);
+    splittingFreeFlow(bodies, state, b, flow);
+}
+
+void ReferenceIntegrateAxisStepKernel::checkAndPlace(int b, double* positions) {
+    // Divergence: a non-finite state, a site moved further than MaxStepDisplacement, axes far from orthonormal.
+    double moved = 0.0, change = 0.0;
+    for (int d = 0; d < 3; d++)
+        moved = std::fmax(moved, std::fabs(state.centers[3 * b + d] - previous.centers[3 * b + d]));
+    for (int k = 0; k < bodies.numAxes[b]; k++)
+        for (int d = 0; d < 3; d++) {
+            const double delta = state.axes[9 * b + 3 * k + d] - previous.axes[9 * b + 3 * k + d];
+            change += delta * delta;
+        }
+    moved += bodies.radii[b] * std::sqrt(change);
+    const bool ok = finite(state.centers, 3 * b, 3 * b + 3) && finite(state.axes, 9 * b, 9 * b + 9) &&
+                    finite(state.momenta, 3 * b, 3 * b + 3) && finite(state.angular, 3 * b, 3 * b + 3);
+    bodyValues[b] = ok ? moved : INFINITY;
+    bodyDeviations[b] = deviation(b);
+    splittingSites(bodies, state, b, positions, bodies.siteParticles.data());
+}
+
 void ReferenceIntegrateAxisStepKernel::execute(ContextImpl& context, const AxisIntegrator& integrator) {
     synchronize(context, integrator);
     ReferencePlatform::PlatformData& data = platformData(context);
     const double h = integrator.getStepSize();
     const double half = 0.5 * h;
     const AxisThermostat thermostat = integrator.getThermostat();
-    previous = state;
-    forEachBody(context, [&](int first, int last) {
-        for (int b = first; b < last; b++) {
-            if (bodies.numAxes[b] == 1) {
-                // A linear body's frame is rebuilt from u_1 alone at every step, as the Python scheme does
-                // (schemes/splitting.py, _state), so that the body components of L (and the thermostat's
-                // draws for them) do not depend on the completion axes the frame happens to carry.
-                double* axes = &state.axes[9 * b];
-                double* angular = &state.angular[3 * b];
-                double space[3];
-                spaceAngularMomenta(axes, angular, space);
-                linearFrame(axes);
-                for (int j = 0; j < 3; j++)
-                    angular[j] = j == 0 ? 0.0 : axes[3 * j] * space[0] + axes[3 * j + 1] * space[1] + axes[3 * j + 2] * space[2];
+    double* positions = flat(*data.positions);
+    double* velocities = flat(*data.velocities);
+    const int* index = bodies.siteParticles.data();
+    // B(h/2) A(h) (NVE: one pass with the checks and the new sites), or B(h/2) A(h/2) O(h) A(h/2).
+    if (thermostat == AxisThermostat::None)
+        forEachBody(context, [&](int first, int last) {
+            for (int b = first; b < last; b++) {
+                firstHalf(b, half, h);
+                checkAndPlace(b, positions);
             }
-            splittingKick(bodies, state, b, half);
-            splittingFreeFlow(bodies, state, b, thermostat == AxisThermostat::None ? h : half);
-        }
-    });
-    if (thermostat != AxisThermostat::None) {
+        });
+    else {
+        forEachBody(context, [&](int first, int last) {
+            for (int b = first; b < last; b++)
+                firstHalf(b, half, half);
+        });
         const std::uint64_t seed = static_cast<std::uint64_t>(integrator.getSeedInUse());
         const std::uint64_t stepNumber = static_cast<std::uint64_t>(data.stepCount);
         const double kT = integrator.getThermostatTemperature();
-        if (thermostat == AxisThermostat::Langevin) {
-            const double gamma = integrator.getThermostatFriction();
-            const double gammaR = integrator.getThermostatRotationalFriction() < 0
-                                      ? gamma
-                                      : integrator.getThermostatRotationalFriction();
-            forEachBody(context, [&](int first, int last) {
-                double normals[6];
-                for (int b = first; b < last; b++) {
-                    bodyNormals(seed, stepNumber, b, normals);
-                    ornsteinUhlenbeck(bodies.masses[b], &bodies.inertia[3 * b], h, kT, gamma, gammaR, normals,
-                                      &state.momenta[3 * b], &state.angular[3 * b]);
-                }
-            });
-        }
-        else {
+        double alpha = 1.0;
+        if (thermostat == AxisThermostat::CSVR) {
             forEachBody(context, [&](int first, int last) {
                 for (int b = first; b < last; b++)
                     bodyValues[b] = OmmAxes::kineticEnergy(bodies.masses[b], &bodies.inertia[3 * b],
                                                            &state.momenta[3 * b], &state.angular[3 * b]);
             });
             double kinetic = 0.0;
-            for (double value : bodyValues)
+            for (double value : bodyValues)  // in body order: the same sum whatever the threads
                 kinetic += value;
-            const double alpha = csvrScale(kinetic, kT, integrator.getDegreesOfFreedom(), h,
-                                           integrator.getThermostatRelaxationTime(), seed, stepNumber);
-            forEachBody(context, [&](int first, int last) {
-                for (int b = first; b < last; b++)
-                    scaleMomenta(state, b, alpha);
-            });
+            alpha = csvrScale(kinetic, kT, integrator.getDegreesOfFreedom(), h,
+                              integrator.getThermostatRelaxationTime(), seed, stepNumber);
         }
+        const double gamma = integrator.getThermostatFriction();
+        const double gammaR = integrator.getThermostatRotationalFriction() < 0
+                                  ? gamma
+                                  : integrator.getThermostatRotationalFriction();
         forEachBody(context, [&](int first, int last) {
-            for (int b = first; b < last; b++)
+            double normals[6];
+            for (int b = first; b < last; b++) {
+                if (thermostat == AxisThermostat::Langevin) {
+                    bodyNormals(seed, stepNumber, b, normals);
+                    ornsteinUhlenbeck(bodies.masses[b], &bodies.inertia[3 * b], h, kT, gamma, gammaR, normals,
+                                      &state.momenta[3 * b], &state.angular[3 * b]);
+                }
+                else
+                    scaleMomenta(state, b, alpha);
                 splittingFreeFlow(bodies, state, b, half);
+                checkAndPlace(b, positions);
+            }
         });
     }
-    // Divergence: a non-finite state, or a site moved further than MaxStepDisplacement.
-    forEachBody(context, [&](int first, int last) {
-        for (int b = first; b < last; b++) {
-            double moved = 0.0, change = 0.0;
-            for (int d = 0; d < 3; d++)
-                moved = std::fmax(moved, std::fabs(state.centers[3 * b + d] - previous.centers[3 * b + d]));
-            for (int k = 0; k < bodies.numAxes[b]; k++)
-                for (int d = 0; d < 3; d++) {
-                    const double delta = state.axes[9 * b + 3 * k + d] - previous.axes[9 * b + 3 * k + d];
-                    change += delta * delta;
-                }
-            moved += bodies.radii[b] * std::sqrt(change);
-            const bool ok = finite(state.centers, 3 * b, 3 * b + 3) && finite(state.axes, 9 * b, 9 * b + 9) &&
-                            finite(state.momenta, 3 * b, 3 * b + 3) && finite(state.angular, 3 * b, 3 * b + 3);
-            bodyValues[b] = ok ? moved : INFINITY;
-            bodyDeviations[b] = deviation(b);
-        }
-    });
     double largest = 0.0, deviated = 0.0;
     for (int b = 0; b < bodies.getNumBodies(); b++) {
         largest = std::fmax(largest, bodyValues[b]);
@@ -396,20 +418,24 @@ void ReferenceIntegrateAxisStepKernel::execute(ContextImpl& context, const AxisI
         std::snprintf(detail, sizeof(detail), "a site moved up to %.3g nm in one step", largest);
         diverged(context, integrator, detail);
     }
-    writePositions(context);
-    computeForces(context, integrator);
-    bool ok = true;
+    context.computeVirtualSites();
+    // The forces at the new sites, B(h/2) with them, and the new site velocities: one pass.
+    context.calcForcesAndEnergy(true, false, integrator.getIntegrationForceGroups());
+    std::vector<Vec3>& siteForces = *data.forces;
+    for (int site : virtualSites)
+        siteForces[site] = Vec3();
+    const double* forces = flat(siteForces);
     forEachBody(context, [&](int first, int last) {
         for (int b = first; b < last; b++) {
+            splittingForces(bodies, state, b, forces, index);
             splittingKick(bodies, state, b, half);
             bodyFlags[b] = finite(state.momenta, 3 * b, 3 * b + 3) && finite(state.angular, 3 * b, 3 * b + 3);
+            splittingSiteVelocities(bodies, state, b, velocities, index);
         }
     });
     for (char flag : bodyFlags)
-        ok = ok && flag;
-    if (!ok)
-        diverged(context, integrator, "the forces became non-finite");
-    writeVelocities(context);
+        if (!flag)
+            diverged(context, integrator, "the forces became non-finite");
     remember(context);
     data.time += h;
     data.stepCount++;
