@@ -91,8 +91,13 @@ class BuildNativePlugin(build_ext):
                 try:
                     subprocess.run(command, check=True, stdout=log, stderr=subprocess.STDOUT)
                 except (OSError, subprocess.CalledProcessError) as error:
-                    self._skip(f"{command[1] if command[1].startswith('--') else 'configure'} failed ({error}); "
-                               f"see {log_path}")  # fmt: skip
+                    stage = {"--build": "the build", "--install": "the install"}.get(command[1], "cmake's configure")
+                    detail = (
+                        f"exit status {error.returncode}"
+                        if isinstance(error, subprocess.CalledProcessError)
+                        else error
+                    )
+                    self._skip(f"{stage} failed ({detail}; see {log_path})")
                     return
         print(f"omm_axes: built the native OpenMM plugin into {output}")
 
