@@ -5,7 +5,10 @@ STAMP := $(VENV)/.installed
 
 .PHONY: run test lint clean
 
-$(STAMP): pyproject.toml
+# The native plugin's sources too: pip install -e . rebuilds it when they change.
+NATIVE_SOURCES := setup.py $(shell find native -name '*.cpp' -o -name '*.h' -o -name '*.i' -o -name CMakeLists.txt)
+
+$(STAMP): pyproject.toml $(NATIVE_SOURCES)
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(VENV)/bin/python -m pip install --quiet -e '.[test]'

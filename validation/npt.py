@@ -153,7 +153,7 @@ def ideal_gas(
     from omm_axes.openmm.between_steps import MonteCarloVolumeMove
 
     system, positions, barostat = ideal_gas_system(n_molecules, n_free, pressure, temperature, seed)
-    integrator = AxisIntegrator(0.002, "splitting")
+    integrator = AxisIntegrator(0.002, "splitting", backend="python")  # reads its engine and variables
     context = openmm.Context(system, integrator, openmm.Platform.getPlatformByName("Reference"))
     context.setPositions(positions)
     context.setVelocitiesToTemperature(temperature, seed)
@@ -243,7 +243,7 @@ def _integrator(name: str, settings: Settings):
         return integrator
     if name == "axes-langevin":
         return _axis_langevin(settings)
-    return AxisIntegrator(h, "splitting")
+    return AxisIntegrator(h, "splitting", backend="python")
 
 
 def equilibrate(box: PropaneBox, settings: Settings, pressure: float) -> dict:

@@ -188,7 +188,7 @@ def _integrator(scheme: str, dt_fs: float):
         integrator = openmm.VerletIntegrator(dt_fs * unit.femtoseconds)
         integrator.setConstraintTolerance(1e-10)
         return integrator
-    return AxisIntegrator(dt_fs * unit.femtoseconds, method=scheme)
+    return AxisIntegrator(dt_fs * unit.femtoseconds, method=scheme, backend="python")
 
 
 def run(start: Start, scheme: str, dt_fs: float, steps: int) -> dict:

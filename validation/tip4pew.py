@@ -229,7 +229,9 @@ def npt_production(name: str, box: WaterBox, start: dict, settings: Settings) ->
 
     h = settings.npt_timestep_fs * 1e-3
     if name == "axes-langevin":
-        integrator = AxisLangevinIntegrator(settings.temperature, settings.friction, h, seed=settings.seed + 1)
+        integrator = AxisLangevinIntegrator(
+            settings.temperature, settings.friction, h, seed=settings.seed + 1, backend="python"
+        )
     else:
         integrator = _openmm_langevin(settings, settings.seed + 1)
     context = openmm.Context(_with_barostat(box.system, settings), integrator, _cpu())

@@ -81,7 +81,7 @@ def nve_context(box: Any, start: tuple, integrator_name: str, timestep_fs: float
         integrator = openmm.VerletIntegrator(h)
         integrator.setConstraintTolerance(1e-10)
     else:
-        integrator = AxisIntegrator(h, method=integrator_name)
+        integrator = AxisIntegrator(h, method=integrator_name, backend="python")
     context = openmm.Context(box.system, integrator, openmm.Platform.getPlatformByName("CPU"))
     context.setPositions(start[0])
     context.setVelocities(start[1])
