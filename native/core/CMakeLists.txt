@@ -23,6 +23,7 @@ set(OMM_AXES_CORE_SOURCES
     src/BodyData.cpp
     src/BodySteps.cpp
     src/BodyThermostats.cpp
+    src/PaperScheme.cpp
 )
 add_library(OmmAxesCore STATIC ${OMM_AXES_CORE_SOURCES})
 target_include_directories(OmmAxesCore PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

@@ -39,6 +39,10 @@ LIBRARY_NAME = "libomm_axes_core_testlib.so"
 RELATIVE = 1e-12
 #: The test force: tether k (kJ/mol/nm^2), pair amplitude A (kJ/mol), pair width w (nm).
 FORCE = (50.0, 20.0, 0.25)
+#: The paper scheme's steps in the comparison (ps): Gear's h and the Runge-Kutta start's h0 = h / 4. The
+#: test bodies spin fast (up to 36 rad/ps): at h = 2 fs Gear's scheme diverges on them, at 1 fs it is near
+#: its stability bound and amplifies round-off in u-dot tenfold every 20 steps (in both languages alike).
+PAPER_STEP, PAPER_START_STEP = 0.0005, 0.000125
 #: No force at all: free bodies.
 FREE = (0.0, 0.0, 0.25)
 
@@ -620,3 +624,103 @@ def test_csvr_kinetic_energy_distribution(core):
     n = kinetic.size / 3
     assert abs(kinetic.mean() - mean) < 5 * math.sqrt(variance / n)
     assert abs(kinetic.var() - variance) < 5 * variance * math.sqrt((2 + 12 / dof) / n)
+
+
+# -- the paper scheme (Lagrangian form) ------------------------------------------------------------------
+
+
+def _per_body(y: np.ndarray, n: int) -> np.ndarray:
+    """The Python state (R, R-dot, U, U-dot), blocks over all bodies, in the core's layout (24 per body)."""
+    centers, rates, axes, axes_rates = y[: 3 * n], y[3 * n : 6 * n], y[6 * n : 15 * n], y[15 * n :]
+    blocks = (centers.reshape(n, 3), rates.reshape(n, 3), axes.reshape(n, 9), axes_rates.reshape(n, 9))
+    return np.ascontiguousarray(np.concatenate(blocks, axis=1).ravel())
+
+
+def _dynamics(bodies: RigidBodySet, **options):
+    from omm_axes import AxisDynamics
+
+    forces = _site_forces(bodies, *FORCE)
+    settings = {"method": "paper", "timestep": PAPER_STEP, "start_timestep": PAPER_START_STEP, "kernels": "numpy"}
+    settings.update(options)
+    return AxisDynamics(bodies, lambda sites: (0.0, forces(sites)), **settings)
+
+
+def _lagrangian_start(bodies: RigidBodySet, seed: int):
+    """A Lagrangian state y of random (R, R-dot, U, U-dot) with u_k-dot = omega x u_k, and its AxisDynamics."""
+    from omm_axes.core.dynamics import RigidState
+
+    centers, momenta, axes, angular = _state(bodies, seed, speed=0.3)
+    axes_velocity = sp.velocities_from_angular_momenta(axes, angular, bodies.moments_of_inertia)
+    dynamics = _dynamics(bodies)
+    dynamics.set_state(RigidState(0.0, centers, momenta / bodies.masses[:, None], axes, axes_velocity))
+    return dynamics
+
+
+def test_lagrangian_derivative_matches_python(loaded, bodies):
+    dynamics = _lagrangian_start(bodies, 22)
+    y = dynamics._y.copy()
+    rng = np.random.default_rng(23)
+    y[6 * bodies.n_bodies :] += 1e-3 * rng.normal(size=y.size - 6 * bodies.n_bodies)  # off the constraints too
+    expected = _per_body(dynamics.form.derivative(y), bodies.n_bodies)
+    state = _per_body(y, bodies.n_bodies)
+    sites = np.zeros((bodies.n_sites, 3))
+    loaded.oac_paper_sites(_p(state), _p(sites))
+    _close(sites, bodies.site_positions(*dynamics.form.unpack(y)[::2]))
+    site_forces = np.ascontiguousarray(_site_forces(bodies, *FORCE)(sites))
+    got = np.zeros_like(state)
+    loaded.oac_lagrangian_derivative(_p(state), _p(site_forces), _p(got))
+    _close(got, expected)
+
+
+def test_finish_matches_python_correction(loaded, bodies):
+    from omm_axes.core import correction as corr
+
+    dynamics = _lagrangian_start(bodies, 24)
+    old = dynamics._y.copy()
+    rng = np.random.default_rng(25)
+    raw = old + 1e-6 * rng.normal(size=old.size)  # a step's raw result: off the constraints by ~1e-6
+
+    def paper(axes, pairs, gram):
+        return corr.correct_axes_to_round_off(axes, pairs, gram)
+
+    n = bodies.n_bodies
+    for correct, position_correction in ((1, paper), (0, None)):
+        expected = _per_body(dynamics.form.correct(raw.copy(), position_correction), n)
+        got, figures = np.zeros(24 * n), np.zeros(6)
+        loaded.oac_finish(_p(_per_body(raw, n)), _p(_per_body(old, n)), correct, _p(got), _p(figures))
+        _close(got, expected)
+        assert figures[0] == 1.0 and figures[5] == 1.0
+        assert 1e-7 < figures[3] < 1e-4
+        assert figures[4] <= (1e-15 if correct else figures[3])
+
+
+def test_paper_run_matches_python(loaded, bodies):
+    """200 steps (7 RK5 start steps of h0, then Gear's at h), each corrected: 1e-12 nm."""
+    dynamics = _lagrangian_start(bodies, 26)
+    n = bodies.n_bodies
+    y = _per_body(dynamics._y, n)
+    start = y.copy()
+    history, deviations = np.zeros(96 * n), np.zeros((200, 2))
+    status = loaded.oac_paper_run(
+        200, _d(PAPER_STEP), _d(PAPER_START_STEP), 7, 1, _p(np.array(FORCE)), _p(y), _p(history), _p(deviations)
+    )
+    assert status == 0, loaded.oac_last_error().decode()
+    dynamics.step(200)
+    expected = _per_body(dynamics._y, n)
+    got, want = y.reshape(n, 24), expected.reshape(n, 24)
+    np.testing.assert_allclose(got[:, :3], want[:, :3], rtol=0, atol=1e-12)  # centres, nm
+    _close(got[:, 6:15], want[:, 6:15], scale=1.0)  # axes
+    _close(got[:, 3:6], want[:, 3:6])
+    _close(got[:, 15:], want[:, 15:])
+    assert np.abs(got[:, :3] - start.reshape(n, 24)[:, :3]).max() > 0.05  # the bodies moved
+    # Gear's history agrees as well: rows 0, 1 are the corrected state; rows 2..7 enter the next prediction
+    # as a sum, so each is measured against the largest, row 2 (h^2 a / 2).
+    python_history = dynamics._method.get_history().nordsieck  # (8, 12 n): R at 3 b, U at 3 n + 9 b
+    ours = history.reshape(n, 8, 12)
+    theirs = np.concatenate(
+        [python_history[:, : 3 * n].reshape(8, n, 3), python_history[:, 3 * n :].reshape(8, n, 9)], axis=2
+    ).transpose(1, 0, 2)
+    _close(ours[:, :2], theirs[:, :2])
+    for row in range(2, 8):
+        _close(ours[:, row], theirs[:, row], scale=np.abs(theirs[:, 2]).max())
+    assert deviations[:, 1].max() <= 1e-15 and deviations[7:, 0].max() > 1e-15

@@ -6,6 +6,7 @@
 #include "CoreTestForces.h"
 #include "omm_axes/BodySteps.h"
 #include "omm_axes/BodyThermostats.h"
+#include "omm_axes/PaperScheme.h"
 #include <cstdint>
 #include <exception>
 #include <stdexcept>
@@ -244,6 +245,65 @@ double oac_csvr_scale(double kinetic, double temperature, int dof, double durati
 void oac_ornstein_uhlenbeck(double mass, const double* inertia, double duration, double temperature, double friction,
                             double rotationalFriction, const double* normals, double* momentum, double* angular) {
     ornsteinUhlenbeck(mass, inertia, duration, temperature, friction, rotationalFriction, normals, momentum, angular);
+}
+
+// ---- the paper scheme (states y in the per-body layout of PaperScheme.h) ---------------------------------
+
+void oac_lagrangian_derivative(const double* y, const double* siteForces, double* out) {
+    for (int b = 0; b < bodies.getNumBodies(); b++)
+        lagrangianDerivative(bodies, b, y + PaperStateSize * b, siteForces, nullptr, out + PaperStateSize * b);
+}
+
+void oac_paper_sites(const double* y, double* sites) {
+    for (int b = 0; b < bodies.getNumBodies(); b++)
+        paperSites(bodies, b, y + PaperStateSize * b, sites, nullptr);
+}
+
+/** finishBody of every body; figures = {finite, moved, turned, before, after, finite out} (1/0 for flags). */
+void oac_finish(const double* raw, const double* old, int correct, double* out, double* figures) {
+    FinishFigures total;
+    for (int b = 0; b < bodies.getNumBodies(); b++) {
+        FinishFigures one;
+        finishBody(bodies, b, raw + PaperStateSize * b, old + PaperStateSize * b, correct != 0,
+                   out + PaperStateSize * b, one);
+        combineFigures(total, one);
+    }
+    const double values[6] = {total.finite ? 1.0 : 0.0,   total.moved, total.turned, total.before, total.after,
+                              total.finiteOut ? 1.0 : 0.0};
+    for (int j = 0; j < 6; j++)
+        figures[j] = values[j];
+}
+
+/** `steps` steps of the paper scheme from y (in place) with the test force; history out (96 per body). */
+int oac_paper_run(int steps, double timestep, double startTimestep, int startSteps, int correct, const double* force,
+                  double* y, double* history, double* deviations) {
+    try {
+        const int n = bodies.getNumBodies();
+        TestForce testForce(bodies, force[0], force[1], force[2]);
+        const SiteForceFunction siteForces = [&](const std::vector<double>& sites, std::vector<double>& forces) {
+            testForce.forces(sites, forces);
+        };
+        PaperIntegrator integrator(bodies, timestep, startTimestep, startSteps, correct != 0);
+        integrator.setState(std::vector<double>(y, y + PaperStateSize * n));
+        for (int i = 0; i < steps; i++) {
+            const FinishFigures figures = integrator.step(siteForces);
+            if (deviations != nullptr) {
+                deviations[2 * i] = figures.before;
+                deviations[2 * i + 1] = figures.after;
+            }
+        }
+        const std::vector<double>& state = integrator.getState();
+        for (int j = 0; j < PaperStateSize * n; j++)
+            y[j] = state[j];
+        const std::vector<double>& rows = integrator.getHistory();
+        for (int j = 0; j < GearHistorySize * n; j++)
+            history[j] = rows[j];
+        return 0;
+    }
+    catch (const std::exception& error) {
+        lastError = error.what();
+        return -1;
+    }
 }
 
 } // extern "C"
