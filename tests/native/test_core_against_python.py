@@ -724,3 +724,30 @@ def test_paper_run_matches_python(loaded, bodies):
     for row in range(2, 8):
         _close(ours[:, row], theirs[:, row], scale=np.abs(theirs[:, 2]).max())
     assert deviations[:, 1].max() <= 1e-15 and deviations[7:, 0].max() > 1e-15
+
+
+def test_splitting_dynamics_matches_python(loaded, bodies):
+    """200 steps as ``AxisDynamics(method="splitting")`` takes them (frames rebuilt, axes corrected): 1e-12 nm."""
+    from omm_axes.core.dynamics import RigidState
+
+    centers, momenta, axes, angular = _state(bodies, 27)
+    axes_velocity = sp.velocities_from_angular_momenta(axes, angular, bodies.moments_of_inertia)
+    dynamics = _dynamics(bodies, method="splitting", timestep=0.002)
+    dynamics.set_state(RigidState(0.0, centers, momenta / bodies.masses[:, None], axes, axes_velocity))
+    start = dynamics.state
+    r, rates, u, u_dot = (
+        np.array(a, dtype=float) for a in (start.centers, start.center_velocities, start.axes, start.axes_velocity)
+    )
+    p, ell = np.zeros_like(r), np.zeros_like(r)
+    status = loaded.oac_dynamics_splitting_run(
+        200, _d(0.002), _p(np.array(FORCE)), _p(r), _p(rates), _p(u), _p(u_dot), _p(p), _p(ell)
+    )
+    assert status == 0, loaded.oac_last_error().decode()
+    dynamics.step(200)
+    end = dynamics.state
+    np.testing.assert_allclose(r, end.centers, rtol=0, atol=1e-12)  # nm
+    _close(u, end.axes, scale=1.0)  # every row: the completions are rebuilt alike
+    _close(p / bodies.masses[:, None], end.center_velocities)
+    expected_velocity = sp.velocities_from_angular_momenta(u, ell, bodies.moments_of_inertia)
+    _close(expected_velocity, end.axes_velocity, relative=1e-11)
+    assert np.abs(r - start.centers).max() > 0.05

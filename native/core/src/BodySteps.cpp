@@ -148,6 +148,53 @@ void torques(const double* axes, const double* axisForce, double* torque) {
     }
 }
 
+double axesDeviation(int numAxes, const double* axes) {
+    double worst = 0.0;
+    for (int i = 0; i < numAxes; i++)
+        for (int j = 0; j < numAxes; j++)
+            worst = std::fmax(worst, std::fabs(dot(axes + 3 * i, axes + 3 * j) - (i == j ? 1.0 : 0.0)));
+    return worst;
+}
+
+double correctAxesToRoundOff(int numAxes, double* axes, double& before) {
+    const int m = numAxes;
+    double gram[3][3];
+    auto measure = [&]() {
+        double worst = 0.0;
+        for (int i = 0; i < m; i++)
+            for (int j = 0; j < m; j++) {
+                gram[i][j] = dot(axes + 3 * i, axes + 3 * j);
+                worst = std::fmax(worst, std::fabs(gram[i][j] - (i == j ? 1.0 : 0.0)));
+            }
+        return worst;
+    };
+    before = measure();
+    double after = before;
+    if (m == 0)
+        return after;
+    for (int iteration = 0; iteration < 4; iteration++) {
+        // (4.2) Delta_ij = (delta_ij - u_i.u_j) / (|u_i|^2 + |u_j|^2); (4.1) u_i += sum_k Delta_ik u_k.
+        double delta[3][3];
+        for (int i = 0; i < m; i++)
+            for (int j = 0; j < m; j++)
+                delta[i][j] = ((i == j ? 1.0 : 0.0) - gram[i][j]) / (gram[i][i] + gram[j][j]);
+        double corrected[9];
+        for (int i = 0; i < m; i++)
+            for (int d = 0; d < 3; d++) {
+                double total = delta[i][0] * axes[d];
+                for (int k = 1; k < m; k++)
+                    total += delta[i][k] * axes[3 * k + d];
+                corrected[3 * i + d] = axes[3 * i + d] + total;
+            }
+        for (int j = 0; j < 3 * m; j++)
+            axes[j] = corrected[j];
+        after = measure();
+        if (after <= RoundOffDeviation)
+            break;
+    }
+    return after;
+}
+
 void linearFrame(double* axes) {
     const int best = leastAligned(axes);
     const double along = axes[best];
@@ -432,6 +479,36 @@ void projectSiteState(const BodyData& bodies, int body, const double* positions,
     }
     for (int j = 0; j < 3; j++)
         angular[j] = bodies.inertia[3 * body + j] > 0 ? dot(axes + 3 * j, spin) : 0.0;
+}
+
+void rebuildLinearFrame(const BodyData& bodies, BodyState& state, int body) {
+    if (bodies.numAxes[body] != 1)
+        return;
+    double* axes = &state.axes[9 * body];
+    double* angular = &state.angular[3 * body];
+    double space[3];
+    spaceAngularMomenta(axes, angular, space);
+    linearFrame(axes);
+    for (int j = 0; j < 3; j++)
+        angular[j] = dot(axes + 3 * j, space);
+    angular[0] = 0.0;
+}
+
+double correctSplittingAxes(const BodyData& bodies, BodyState& state, int body) {
+    const int m = bodies.numAxes[body];
+    double* axes = &state.axes[9 * body];
+    double* angular = &state.angular[3 * body];
+    double space[3];
+    spaceAngularMomenta(axes, angular, space);
+    double before;
+    correctAxesToRoundOff(m, axes, before);
+    completeAxes(m, axes, nullptr);
+    if (m == 1) {
+        for (int j = 0; j < 3; j++)
+            angular[j] = dot(axes + 3 * j, space);
+        angular[0] = 0.0;
+    }
+    return before;
 }
 
 double kineticEnergy(const BodyData& bodies, const BodyState& state) {

@@ -215,39 +215,8 @@ void finishBody(const BodyData& bodies, int body, const double* raw, const doubl
         }
     }
     figures.turned = bodies.radii[body] * std::sqrt(change);
-    double gram[3][3];
-    auto measure = [&]() {
-        double worst = 0.0;
-        for (int i = 0; i < m; i++)
-            for (int j = 0; j < m; j++) {
-                gram[i][j] = rowDot(u, i, u, j);
-                worst = std::fmax(worst, std::fabs(gram[i][j] - (i == j ? 1.0 : 0.0)));
-            }
-        return worst;
-    };
-    figures.before = measure();
-    figures.after = figures.before;
     if (correct && m > 0) {
-        for (int iteration = 0; iteration < 4; iteration++) {
-            // (4.2) Delta_ij = (delta_ij - u_i.u_j) / (|u_i|^2 + |u_j|^2); (4.1) u_i += sum_k Delta_ik u_k.
-            double delta[3][3];
-            for (int i = 0; i < m; i++)
-                for (int j = 0; j < m; j++)
-                    delta[i][j] = ((i == j ? 1.0 : 0.0) - gram[i][j]) / (gram[i][i] + gram[j][j]);
-            double corrected[9];
-            for (int i = 0; i < m; i++)
-                for (int d = 0; d < 3; d++) {
-                    double total = delta[i][0] * u[d];
-                    for (int k = 1; k < m; k++)
-                        total += delta[i][k] * u[3 * k + d];
-                    corrected[3 * i + d] = u[3 * i + d] + total;
-                }
-            for (int j = 0; j < 3 * m; j++)
-                u[j] = corrected[j];
-            figures.after = measure();
-            if (figures.after <= RoundOffDeviation)
-                break;
-        }
+        figures.after = correctAxesToRoundOff(m, u, figures.before);
         // (4.3)-(4.4): eps_ij = -(u_i.u_j-dot + u_j.u_i-dot) / 2, u_i-dot += sum_k eps_ik u_k.
         double eps[3][3];
         for (int i = 0; i < m; i++)
@@ -271,6 +240,10 @@ void finishBody(const BodyData& bodies, int body, const double* raw, const doubl
             }
         for (int j = 0; j < 3 * m; j++)
             v[j] = velocity[j];
+    }
+    else {
+        figures.before = axesDeviation(m, u);
+        figures.after = figures.before;
     }
     completeAxes(m, u, v);
     for (int j = 0; j < 9; j++) {

@@ -213,6 +213,58 @@ int oac_run(int scheme, int steps, double timestep, const double* force, const d
     }
 }
 
+/**
+ * The splitting scheme as the Python dynamics runs it (AxisDynamics(method="splitting")), from (R, R-dot, U,
+ * U-dot) in place, returning (R, P, U, L): the linear frames rebuilt from u_1 at the start, L from u-dot
+ * (angularMomentaFromVelocities), then per step rebuildLinearFrame, the NVE step, correctSplittingAxes and
+ * P = (P / m) m (the dynamics stores R-dot).
+ */
+int oac_dynamics_splitting_run(int steps, double timestep, const double* force, double* centers, double* rates,
+                               double* axes, double* axesVelocity, double* momenta, double* angular) {
+    try {
+        const int n = bodies.getNumBodies();
+        BodyState state;
+        state.resize(n);
+        state.centers.assign(centers, centers + 3 * n);
+        state.axes.assign(axes, axes + 9 * n);
+        for (int b = 0; b < n; b++) {
+            if (bodies.numAxes[b] == 1)
+                linearFrame(&state.axes[9 * b]);
+            for (int d = 0; d < 3; d++)
+                state.momenta[3 * b + d] = rates[3 * b + d] * bodies.masses[b];
+            angularMomentaFromVelocities(bodies.numAxes[b], &bodies.lambdas[3 * b], &state.axes[9 * b],
+                                         axesVelocity + 9 * b, &state.angular[3 * b]);
+        }
+        TestForce testForce(bodies, force[0], force[1], force[2]);
+        const SiteForceFunction siteForces = [&](const std::vector<double>& sites, std::vector<double>& forces) {
+            testForce.forces(sites, forces);
+        };
+        computeGeneralizedForces(bodies, state, siteForces);
+        for (int i = 0; i < steps; i++) {
+            for (int b = 0; b < n; b++)
+                rebuildLinearFrame(bodies, state, b);
+            splittingStep(bodies, state, timestep, siteForces);
+            for (int b = 0; b < n; b++) {
+                correctSplittingAxes(bodies, state, b);
+                for (int d = 0; d < 3; d++)
+                    state.momenta[3 * b + d] = state.momenta[3 * b + d] / bodies.masses[b] * bodies.masses[b];
+            }
+        }
+        for (int j = 0; j < 3 * n; j++) {
+            centers[j] = state.centers[j];
+            momenta[j] = state.momenta[j];
+            angular[j] = state.angular[j];
+        }
+        for (int j = 0; j < 9 * n; j++)
+            axes[j] = state.axes[j];
+        return 0;
+    }
+    catch (const std::exception& error) {
+        lastError = error.what();
+        return -1;
+    }
+}
+
 void oac_philox(const std::uint64_t* counter, const std::uint64_t* key, std::uint64_t* out) {
     philox4x64(counter, key, out);
 }

@@ -175,7 +175,8 @@ void testEnergyConservation() {
         worst = std::fmax(worst, std::fabs(energy() - energy0) / std::fabs(energy0));
     }
     // T = m |R-dot|^2 / 2 + sum_k lambda_k |u_k-dot|^2 / 2 (3.6): conserved to the scheme's accuracy.
-    // These bodies spin at up to ~30 rad/ps; at 2 fs Gear's scheme is unstable on such fast rotors (the Python core's too).
+    // These bodies spin at up to ~30 rad/ps; at 2 fs Gear's scheme is unstable on such fast rotors (the Python core's
+    // too).
     check(worst < 1e-9, "paper scheme: relative energy error over 2000 steps of 1 fs (h0 = 0.25 fs)", worst, 1e-9);
 }
 

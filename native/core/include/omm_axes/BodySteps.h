@@ -58,6 +58,20 @@ void torques(const double* axes, const double* axisForce, double* torque);
  */
 void completeAxes(int numAxes, double* axes, double* axesVelocity);
 
+/** The paper correction stops below this deviation (correction.ROUND_OFF_DEVIATION). */
+constexpr double RoundOffDeviation = 1e-15;
+
+/** max_ij |u_i.u_j - delta_ij| over the first numAxes (dynamical) rows. */
+double axesDeviation(int numAxes, const double* axes);
+
+/**
+ * The section-4 position correction of the dynamical rows in place (correction.correct_axes_to_round_off):
+ * u_i += sum_k Delta_ik u_k with Delta_ij = (delta_ij - u_i.u_j) / (|u_i|^2 + |u_j|^2) (4.1)-(4.2), repeated
+ * until the deviation is at most RoundOffDeviation (at most 4 times). `before` receives the deviation on
+ * entry; returns the one left.
+ */
+double correctAxesToRoundOff(int numAxes, double* axes, double& before);
+
 /** A linear body's frame from u_1 alone (splitting_state): u_2 from the coordinate axis least aligned with u_1. */
 void linearFrame(double* axes);
 
@@ -143,6 +157,20 @@ void splittingForces(const BodyData& bodies, BodyState& state, int body, const d
  */
 void projectSiteState(const BodyData& bodies, int body, const double* positions, const double* velocities,
                       const int* index, BodyState& state);
+
+/**
+ * The start of a step as the Python scheme takes it (SplittingScheme._state, kernels splitting_state): a linear
+ * body's frame rebuilt from u_1 alone (linearFrame) and its L_j re-expressed in that frame, L in space kept;
+ * other bodies are left as they are.
+ */
+void rebuildLinearFrame(const BodyData& bodies, BodyState& state, int body);
+
+/**
+ * What the Python dynamics does to a splitting step's result before the next: the position correction
+ * (correctAxesToRoundOff) and the completion of the non-dynamical rows (completeAxes; a linear body's L_j
+ * re-expressed in its new frame). Returns the deviation before the correction.
+ */
+double correctSplittingAxes(const BodyData& bodies, BodyState& state, int body);
 
 /** Total kinetic energy of the state (kJ/mol). */
 double kineticEnergy(const BodyData& bodies, const BodyState& state);

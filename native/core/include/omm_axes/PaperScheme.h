@@ -29,9 +29,6 @@ constexpr int GearHistorySize = (GearOrder + 1) * GearColumns;
 /** Gear's corrector coefficients for order 7 (predictor_corrector.GEAR_SECOND_ORDER[7]). */
 extern const double GearCorrector[GearOrder + 1];
 
-/** The paper correction stops below this deviation (correction.ROUND_OFF_DEVIATION). */
-constexpr double RoundOffDeviation = 1e-15;
-
 /**
  * F_R (3.8) and the axis accelerations of one body, eqs. (3.11), (3.13)-(3.14) (_lagrangian_body):
  *   u_i-ddot = (F_i - sum_k mu_ik u_k) / lambda_i,
