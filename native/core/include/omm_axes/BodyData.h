@@ -58,9 +58,9 @@ struct BodyData {
         return static_cast<int>(siteMasses.size());
     }
     /**
-     * Complete the derived arrays (inertia, offPlane, radii; siteStart from the masses' size if it
-     * is empty is not guessed) from masses, numAxes, lambdas, siteStart, bodyCoordinates and
-     * siteMasses, and check the sizes and values; throws std::invalid_argument naming what is wrong.
+     * Fill the derived arrays (inertia, offPlane, radii) from masses, numAxes, lambdas, siteStart,
+     * bodyCoordinates and siteMasses, and check their sizes and values; throws std::invalid_argument
+     * naming what is wrong. An empty siteParticles becomes the identity (site s is particle s).
      */
     void finalize();
     /** Degrees of freedom as the Python core counts them: 3 per free particle, 5 per linear body, 6 else. */
