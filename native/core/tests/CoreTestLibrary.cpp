@@ -6,6 +6,7 @@
 #include "CoreTestForces.h"
 #include "omm_axes/BodySteps.h"
 #include "omm_axes/BodyThermostats.h"
+#include "omm_axes/PaperScheme.h"
 #include <cstdint>
 #include <exception>
 #include <stdexcept>
@@ -212,6 +213,58 @@ int oac_run(int scheme, int steps, double timestep, const double* force, const d
     }
 }
 
+/**
+ * The splitting scheme as the Python dynamics runs it (AxisDynamics(method="splitting")), from (R, R-dot, U,
+ * U-dot) in place, returning (R, P, U, L): the linear frames rebuilt from u_1 at the start, L from u-dot
+ * (angularMomentaFromVelocities), then per step rebuildLinearFrame, the NVE step, correctSplittingAxes and
+ * P = (P / m) m (the dynamics stores R-dot).
+ */
+int oac_dynamics_splitting_run(int steps, double timestep, const double* force, double* centers, double* rates,
+                               double* axes, double* axesVelocity, double* momenta, double* angular) {
+    try {
+        const int n = bodies.getNumBodies();
+        BodyState state;
+        state.resize(n);
+        state.centers.assign(centers, centers + 3 * n);
+        state.axes.assign(axes, axes + 9 * n);
+        for (int b = 0; b < n; b++) {
+            if (bodies.numAxes[b] == 1)
+                linearFrame(&state.axes[9 * b]);
+            for (int d = 0; d < 3; d++)
+                state.momenta[3 * b + d] = rates[3 * b + d] * bodies.masses[b];
+            angularMomentaFromVelocities(bodies.numAxes[b], &bodies.lambdas[3 * b], &state.axes[9 * b],
+                                         axesVelocity + 9 * b, &state.angular[3 * b]);
+        }
+        TestForce testForce(bodies, force[0], force[1], force[2]);
+        const SiteForceFunction siteForces = [&](const std::vector<double>& sites, std::vector<double>& forces) {
+            testForce.forces(sites, forces);
+        };
+        computeGeneralizedForces(bodies, state, siteForces);
+        for (int i = 0; i < steps; i++) {
+            for (int b = 0; b < n; b++)
+                rebuildLinearFrame(bodies, state, b);
+            splittingStep(bodies, state, timestep, siteForces);
+            for (int b = 0; b < n; b++) {
+                correctSplittingAxes(bodies, state, b);
+                for (int d = 0; d < 3; d++)
+                    state.momenta[3 * b + d] = state.momenta[3 * b + d] / bodies.masses[b] * bodies.masses[b];
+            }
+        }
+        for (int j = 0; j < 3 * n; j++) {
+            centers[j] = state.centers[j];
+            momenta[j] = state.momenta[j];
+            angular[j] = state.angular[j];
+        }
+        for (int j = 0; j < 9 * n; j++)
+            axes[j] = state.axes[j];
+        return 0;
+    }
+    catch (const std::exception& error) {
+        lastError = error.what();
+        return -1;
+    }
+}
+
 void oac_philox(const std::uint64_t* counter, const std::uint64_t* key, std::uint64_t* out) {
     philox4x64(counter, key, out);
 }
@@ -244,6 +297,65 @@ double oac_csvr_scale(double kinetic, double temperature, int dof, double durati
 void oac_ornstein_uhlenbeck(double mass, const double* inertia, double duration, double temperature, double friction,
                             double rotationalFriction, const double* normals, double* momentum, double* angular) {
     ornsteinUhlenbeck(mass, inertia, duration, temperature, friction, rotationalFriction, normals, momentum, angular);
+}
+
+// ---- the paper scheme (states y in the per-body layout of PaperScheme.h) ---------------------------------
+
+void oac_lagrangian_derivative(const double* y, const double* siteForces, double* out) {
+    for (int b = 0; b < bodies.getNumBodies(); b++)
+        lagrangianDerivative(bodies, b, y + PaperStateSize * b, siteForces, nullptr, out + PaperStateSize * b);
+}
+
+void oac_paper_sites(const double* y, double* sites) {
+    for (int b = 0; b < bodies.getNumBodies(); b++)
+        paperSites(bodies, b, y + PaperStateSize * b, sites, nullptr);
+}
+
+/** finishBody of every body; figures = {finite, moved, turned, before, after, finite out} (1/0 for flags). */
+void oac_finish(const double* raw, const double* old, int correct, double* out, double* figures) {
+    FinishFigures total;
+    for (int b = 0; b < bodies.getNumBodies(); b++) {
+        FinishFigures one;
+        finishBody(bodies, b, raw + PaperStateSize * b, old + PaperStateSize * b, correct != 0,
+                   out + PaperStateSize * b, one);
+        combineFigures(total, one);
+    }
+    const double values[6] = {total.finite ? 1.0 : 0.0,   total.moved, total.turned, total.before, total.after,
+                              total.finiteOut ? 1.0 : 0.0};
+    for (int j = 0; j < 6; j++)
+        figures[j] = values[j];
+}
+
+/** `steps` steps of the paper scheme from y (in place) with the test force; history out (96 per body). */
+int oac_paper_run(int steps, double timestep, double startTimestep, int startSteps, int correct, const double* force,
+                  double* y, double* history, double* deviations) {
+    try {
+        const int n = bodies.getNumBodies();
+        TestForce testForce(bodies, force[0], force[1], force[2]);
+        const SiteForceFunction siteForces = [&](const std::vector<double>& sites, std::vector<double>& forces) {
+            testForce.forces(sites, forces);
+        };
+        PaperIntegrator integrator(bodies, timestep, startTimestep, startSteps, correct != 0);
+        integrator.setState(std::vector<double>(y, y + PaperStateSize * n));
+        for (int i = 0; i < steps; i++) {
+            const FinishFigures figures = integrator.step(siteForces);
+            if (deviations != nullptr) {
+                deviations[2 * i] = figures.before;
+                deviations[2 * i + 1] = figures.after;
+            }
+        }
+        const std::vector<double>& state = integrator.getState();
+        for (int j = 0; j < PaperStateSize * n; j++)
+            y[j] = state[j];
+        const std::vector<double>& rows = integrator.getHistory();
+        for (int j = 0; j < GearHistorySize * n; j++)
+            history[j] = rows[j];
+        return 0;
+    }
+    catch (const std::exception& error) {
+        lastError = error.what();
+        return -1;
+    }
 }
 
 } // extern "C"
