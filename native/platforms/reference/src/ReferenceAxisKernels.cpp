@@ -307,19 +307,9 @@ void ReferenceIntegrateAxisStepKernel::keepBody(int b) {
 
 void ReferenceIntegrateAxisStepKernel::firstHalf(int b, double half, double flow) {
     keepBody(b);
-    if (bodies.numAxes[b] == 1) {
-        // A linear body's frame is rebuilt from u_1 alone at every step, as the Python scheme does
-        // (schemes/splitting.py, _state), so that the body components of L (and the thermostat's
-        // draws for them) do not depend on the completion axes the frame happens to carry.
-        double* axes = &state.axes[9 * b];
-        double* angular = &state.angular[3 * b];
-        double space[3];
-        spaceAngularMomenta(axes, angular, space);
-        linearFrame(axes);
-        angular[0] = 0.0;
-        for (int j = 1; j < 3; j++)
-            angular[j] = axes[3 * j] * space[0] + axes[3 * j + 1] * space[1] + axes[3 * j + 2] * space[2];
-    }
+    // A linear body's frame from u_1 alone, as the Python scheme starts each step: the body components of
+    // L (and the thermostat's draws for them) do not depend on the completion axes it happens to carry.
+    rebuildLinearFrame(bodies, state, b);
     splittingKick(bodies, state, b, half);
     splittingFreeFlow(bodies, state, b, flow);
 }
