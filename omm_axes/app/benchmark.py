@@ -172,7 +172,9 @@ def _stepper(contender: str, molecules: int, platform: str, cutoff: float, switc
         integrator.setConstraintTolerance(1e-10)
     else:
         # "native": the plugin; otherwise the Python backend with the compiled or the NumPy kernels.
-        backend = {"backend": "native"} if kernels == "native" else {"backend": "python", "kernels": kernels}
+        backend: dict[str, Any] = (
+            {"backend": "native"} if kernels == "native" else {"backend": "python", "kernels": kernels}
+        )
         if contender == "axis_langevin":
             integrator = AxisLangevinIntegrator(TEMPERATURE, FRICTION, h, seed=1, **backend)
         elif contender == "axis_csvr":

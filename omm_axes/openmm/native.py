@@ -42,6 +42,7 @@ from omm_axes.units import BOLTZMANN, to_md
 __all__ = [
     "BACKENDS",
     "DEFAULT_BACKEND",
+    "AUTO_METHODS",
     "NATIVE_METHODS",
     "NativeIntegrationError",
     "native_available",
@@ -52,7 +53,11 @@ __all__ = [
 #: The choices of ``backend=``.
 BACKENDS = ("auto", "native", "python")
 #: The schemes the plugin implements (the others: backend="python").
-NATIVE_METHODS = ("splitting",)
+NATIVE_METHODS = ("splitting", "paper")
+#: The schemes ``backend="auto"`` takes natively. The paper scheme is left out for now: its native
+#: checkpoints keep the state but start the scheme's history again (PaperIntegrator of native/core has no
+#: way yet to restore its Nordsieck history), where the Python backend continues bit for bit.
+AUTO_METHODS = ("splitting",)
 
 #: The backend of integrators made without ``backend=``: ``$OMM_AXES_BACKEND``, else "auto".
 DEFAULT_BACKEND = os.environ.get("OMM_AXES_BACKEND", "auto")
@@ -103,7 +108,7 @@ def _announce(reason: str) -> None:
         print(f"omm_axes: {reason}; the Python backend is used", file=sys.stderr)
 
 
-def _unsupported(method: str, form: str, method_options: Any) -> str | None:
+def _unsupported(method: str, form: str, method_options: Any, correction: Any = "paper") -> str | None:
     """What of these settings the native backend lacks, or None."""
     if method not in NATIVE_METHODS:
         return f"method {method!r} (it has {', '.join(repr(m) for m in NATIVE_METHODS)})"
@@ -111,18 +116,24 @@ def _unsupported(method: str, form: str, method_options: Any) -> str | None:
         return f"the {form} form (it integrates the Lagrangian form)"
     if method_options:
         return f"method_options {sorted(method_options)}"
+    if method == "paper" and correction != "paper":
+        return f"correction={correction!r} for the paper scheme (it applies the paper's section-4 correction)"
     return None
 
 
 def resolve_backend(
-    backend: str, method: str = "splitting", form: str = "lagrangian", method_options: Any = None
+    backend: str,
+    method: str = "splitting",
+    form: str = "lagrangian",
+    method_options: Any = None,
+    correction: Any = "paper",
 ) -> str:
     """``"native"`` or ``"python"`` for a choice of :data:`BACKENDS`; raises ValueError naming the fix."""
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; choose one of: {', '.join(BACKENDS)}")
     if backend == "python":
         return "python"
-    missing = _unsupported(method, form, method_options)
+    missing = _unsupported(method, form, method_options, correction)
     if backend == "native":
         if missing is not None:
             raise ValueError(f"the native backend has no {missing}: use backend='python'")
@@ -130,7 +141,7 @@ def resolve_backend(
         if not available:
             raise ValueError(f"backend='native' cannot be used: {reason}; or use backend='python'")
         return "native"
-    if missing is not None:
+    if missing is not None or method not in AUTO_METHODS:
         return "python"
     available, reason = native_status()
     if not available:
@@ -358,11 +369,16 @@ def _classes() -> tuple[type, type, type]:
     csvr_base: Any = module.AxisCSVRIntegrator
 
     class NativeAxisIntegrator(_NativeAxes, axis_base):
-        """:class:`omm_axes.AxisIntegrator` on the native backend (method ``"splitting"``)."""
+        """:class:`omm_axes.AxisIntegrator` on the native backend (methods ``"splitting"`` and ``"paper"``)."""
 
-        def __init__(self, timestep: Any, method: str = "splitting", *, groups: Any = None,
-                     constraint_tolerance: float = 1e-10) -> None:  # fmt: skip
-            module.AxisIntegrator.__init__(self, _time(timestep, "timestep"), method)
+        def __init__(self, timestep: Any, method: str = "paper", *, groups: Any = None,
+                     constraint_tolerance: float = 1e-10, start_substeps: int = 4,
+                     start_intervals: int = 2) -> None:  # fmt: skip
+            if int(start_substeps) < 1 or int(start_intervals) < 1:
+                raise ValueError("start_substeps and start_intervals must be at least 1")
+            module.AxisIntegrator.__init__(
+                self, _time(timestep, "timestep"), method, int(start_substeps), int(start_intervals)
+            )
             self.setConstraintTolerance(float(constraint_tolerance))
             self._init_native(groups)
 
@@ -483,13 +499,14 @@ def make_native(public_name: str, args: tuple, kwargs: dict[str, Any]) -> Any:
         method = args[1] if len(args) > 1 else kwargs.get("method", "paper")
         form = kwargs.pop("form", "lagrangian")
         method_options = kwargs.pop("method_options", None)
-        if resolve_backend(backend, method, form, method_options) == "python":
+        # The splitting's axes are orthonormal by construction: its correction changes only round-off.
+        correction = kwargs.pop("correction", "paper")
+        if resolve_backend(backend, method, form, method_options, correction if method == "paper" else "paper") == (
+            "python"
+        ):
             return None
         if kwargs.pop("bodies", None) is not None:
             raise ValueError("give the rigid groups as groups=...: bodies= is a deprecated name of the Python backend")
-        kwargs.pop("correction", None)  # the splitting's axes are orthonormal by construction
-        kwargs.pop("start_substeps", None)  # the paper scheme's start; the splitting has none
-        kwargs.pop("start_intervals", None)
         return native_classes()[0](*args, **kwargs)
     if resolve_backend(backend) == "python":
         return None

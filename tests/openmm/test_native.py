@@ -70,10 +70,11 @@ def _pair(kind: str, make) -> tuple[tuple[openmm.Context, object], tuple[openmm.
 
 
 @needs_native
+@pytest.mark.parametrize("method", ["splitting", "paper"])
 @pytest.mark.parametrize("kind", sorted(KINDS))
-def test_native_splitting_matches_python_to_1e_12_nm_after_200_steps(kind):
+def test_native_schemes_match_python_to_1e_12_nm_after_200_steps(kind, method):
     (native_context, native), (python_context, python) = _pair(
-        kind, lambda backend: omm_axes.AxisIntegrator(1.0 * unit.femtoseconds, "splitting", backend=backend)
+        kind, lambda backend: omm_axes.AxisIntegrator(1.0 * unit.femtoseconds, method, backend=backend)
     )
     assert native.backend == "native" and python.backend == "python"
     native.step(200)
@@ -269,11 +270,14 @@ def test_native_blow_up_raises_one_line_and_keeps_the_last_good_state():
 def test_backend_choice_is_checked_and_explained_in_one_line():
     with pytest.raises(ValueError, match="unknown backend"):
         omm_axes.AxisIntegrator(0.002, "splitting", backend="gpu")
-    for method, form in [("paper", "lagrangian"), ("rk4", "lagrangian"), ("splitting", "hamiltonian")]:
+    for method, form in [("rk5", "lagrangian"), ("rk4", "lagrangian"), ("splitting", "hamiltonian")]:
         with pytest.raises(ValueError, match="backend='python'") as raised:
             resolve_backend("native", method, form)
         assert "\n" not in str(raised.value)
-    # auto takes Python where the plugin lacks the method, and the plugin where it has it (when built).
+    with pytest.raises(ValueError, match="backend='python'"):
+        resolve_backend("native", "paper", "lagrangian", correction="exact")
+    # auto takes the plugin for the splitting (when built), and Python for the paper scheme, whose native
+    # checkpoints restart its history.
     assert resolve_backend("auto", "paper") == "python"
     assert resolve_backend("auto", "splitting") == ("native" if AVAILABLE else "python")
     python = omm_axes.AxisIntegrator(0.002, "splitting", backend="python")

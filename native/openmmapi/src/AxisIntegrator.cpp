@@ -53,13 +53,18 @@ std::vector<int> asIntegers(const std::vector<double>& values, const char* name)
 
 } // namespace
 
-AxisIntegrator::AxisIntegrator(double stepSize, const std::string& method)
+AxisIntegrator::AxisIntegrator(double stepSize, const std::string& method, int startSubsteps, int startIntervals)
     : thermostat(AxisThermostat::None), temperature(0.0), friction(0.0), rotationalFriction(-1.0),
-      relaxationTime(0.0), requestedSeed(0), seedInUse(1), method(method), bodies(new BodyData()), bodyVersion(0),
+      relaxationTime(0.0), requestedSeed(0), seedInUse(1), method(method), startSubsteps(startSubsteps),
+      startIntervals(startIntervals), bodies(new BodyData()), bodyVersion(0),
       applyConstraints(true), removedDegreesOfFreedom(0), kernelReady(false) {
-    if (method != "splitting")
+    if (method != "splitting" && method != "paper")
         throw OpenMMException("AxisIntegrator (native): unknown method '" + method +
-                              "'; the native backend has 'splitting' (the others: backend=\"python\")");
+                              "'; the native backend has 'splitting' and 'paper' (the others: backend=\"python\")");
+    if (startSubsteps < 1 || startIntervals < 1 || startSubsteps * startIntervals < 5)
+        throw OpenMMException("AxisIntegrator: the paper scheme's start needs startSubsteps * startIntervals >= 5 "
+                              "(RK5 start values for the order-7 history), got " + std::to_string(startSubsteps) +
+                              " * " + std::to_string(startIntervals));
     if (!(stepSize > 0))
         throw OpenMMException("AxisIntegrator: the step size must be positive, got " + std::to_string(stepSize) +
                               " ps");

@@ -46,6 +46,8 @@ void AxisIntegratorProxy::serialize(const void* object, SerializationNode& node)
     const AxisIntegrator& integrator = *reinterpret_cast<const AxisIntegrator*>(object);
     node.setIntProperty("version", 1);
     node.setStringProperty("method", integrator.getMethod());
+    node.setIntProperty("startSubsteps", integrator.getStartSubsteps());
+    node.setIntProperty("startIntervals", integrator.getStartIntervals());
     node.setDoubleProperty("stepSize", integrator.getStepSize());
     node.setDoubleProperty("constraintTolerance", integrator.getConstraintTolerance());
     node.setIntProperty("integrationForceGroups", integrator.getIntegrationForceGroups());
@@ -79,7 +81,8 @@ void* AxisIntegratorProxy::deserialize(const SerializationNode& node) const {
         integrator = new AxisCSVRIntegrator(node.getDoubleProperty("temperature"),
                                             node.getDoubleProperty("relaxationTime"), stepSize);
     else
-        integrator = new AxisIntegrator(stepSize, node.getStringProperty("method"));
+        integrator = new AxisIntegrator(stepSize, node.getStringProperty("method"), node.getIntProperty("startSubsteps"),
+                                        node.getIntProperty("startIntervals"));
     try {
         integrator->setConstraintTolerance(node.getDoubleProperty("constraintTolerance"));
         integrator->setIntegrationForceGroups(node.getIntProperty("integrationForceGroups"));

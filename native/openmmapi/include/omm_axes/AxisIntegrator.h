@@ -42,10 +42,20 @@ enum class AxisThermostat { None = 0, Langevin = 1, CSVR = 2 };
 class AxisIntegrator : public OpenMM::Integrator {
 public:
     /**
-     * @param stepSize  the step h (ps)
-     * @param method    "splitting" (the only scheme of the native backend so far)
+     * @param stepSize        the step h (ps)
+     * @param method          "splitting", or "paper" (RK5 start, Gear's seventh-order predictor-corrector in the
+     *                        Lagrangian form, the section-4 correction after every step)
+     * @param startSubsteps   the paper scheme's start: RK5 steps of h / startSubsteps ...
+     * @param startIntervals  ... for startIntervals steps of OpenMM, then the predictor-corrector at h
      */
-    explicit AxisIntegrator(double stepSize, const std::string& method = "splitting");
+    explicit AxisIntegrator(double stepSize, const std::string& method = "splitting", int startSubsteps = 4,
+                            int startIntervals = 2);
+    int getStartSubsteps() const {
+        return startSubsteps;
+    }
+    int getStartIntervals() const {
+        return startIntervals;
+    }
     ~AxisIntegrator();
     /** The scheme's name. */
     const std::string& getMethod() const {
@@ -146,6 +156,7 @@ private:
     friend class AxisIntegratorProxy;
     void checkBound() const;
     std::string method;
+    int startSubsteps, startIntervals;
     BodyData* bodies;
     int bodyVersion;
     bool applyConstraints;

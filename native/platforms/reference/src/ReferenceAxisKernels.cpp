@@ -117,6 +117,7 @@ void ReferenceIntegrateAxisStepKernel::takeUpBodies(const AxisIntegrator& integr
     maxDeviation = 0.0;
     valid = false;
     trustContext = false;
+    paper.reset();
 }
 
 void ReferenceIntegrateAxisStepKernel::writePositions(ContextImpl& context) {
@@ -182,6 +183,7 @@ void ReferenceIntegrateAxisStepKernel::project(ContextImpl& context, const AxisI
     valid = true;
     trustContext = false;
     changed = false;
+    moved = true;
     maxDeviation = 0.0;  // a new start, as the Python backend's diagnostics restart
 }
 
@@ -275,6 +277,7 @@ void ReferenceIntegrateAxisStepKernel::synchronize(ContextImpl& context, const A
     if (all != 0) {
         writeVelocities(context);
         remember(context);
+        moved = true;
     }
 }
 
@@ -332,7 +335,105 @@ void ReferenceIntegrateAxisStepKernel::checkAndPlace(int b, double* positions) {
     splittingSites(bodies, state, b, positions, bodies.siteParticles.data());
 }
 
+void ReferenceIntegrateAxisStepKernel::startPaper(const AxisIntegrator& integrator) {
+    const double h = integrator.getStepSize();
+    paper = std::make_unique<PaperIntegrator>(bodies, h, h / integrator.getStartSubsteps(),
+                                              integrator.getStartSubsteps() * integrator.getStartIntervals(), true);
+    paperTimestep = h;
+    const int n = bodies.getNumBodies();
+    std::vector<double> y(PaperStateSize * static_cast<std::size_t>(n));
+    for (int b = 0; b < n; b++) {
+        double* block = &y[PaperStateSize * b];
+        for (int d = 0; d < 3; d++) {
+            block[d] = state.centers[3 * b + d];
+            block[3 + d] = state.momenta[3 * b + d] / bodies.masses[b];
+        }
+        std::copy_n(&state.axes[9 * b], 9, block + 6);
+        velocitiesFromAngularMomenta(&bodies.inertia[3 * b], &state.axes[9 * b], &state.angular[3 * b], block + 15);
+    }
+    paper->setState(y);
+    moved = false;
+}
+
+void ReferenceIntegrateAxisStepKernel::takeUpPaperState(ContextImpl& context) {
+    ReferencePlatform::PlatformData& data = platformData(context);
+    double* positions = flat(*data.positions);
+    double* velocities = flat(*data.velocities);
+    const int* index = bodies.siteParticles.data();
+    const std::vector<double>& y = paper->getState();
+    forEachBody(context, [&](int first, int last) {
+        for (int b = first; b < last; b++) {
+            const double* block = &y[PaperStateSize * b];
+            for (int d = 0; d < 3; d++) {
+                state.centers[3 * b + d] = block[d];
+                state.momenta[3 * b + d] = bodies.masses[b] * block[3 + d];
+            }
+            std::copy_n(block + 6, 9, &state.axes[9 * b]);
+            angularMomentaFromVelocities(bodies.numAxes[b], &bodies.lambdas[3 * b], block + 6, block + 15,
+                                         &state.angular[3 * b]);
+            paperSites(bodies, b, block, positions, index);
+            siteVelocities(bodies, b, block + 3, block + 15, velocities, index);
+        }
+    });
+    context.computeVirtualSites();
+}
+
+void ReferenceIntegrateAxisStepKernel::executePaper(ContextImpl& context, const AxisIntegrator& integrator) {
+    synchronize(context, integrator);
+    ReferencePlatform::PlatformData& data = platformData(context);
+    const double h = integrator.getStepSize();
+    if (!paper || moved || h != paperTimestep)
+        startPaper(integrator);  // a new state, or setStepSize(): the scheme starts again, as in Python
+    const int* index = bodies.siteParticles.data();
+    const int groups = integrator.getIntegrationForceGroups();
+    SiteForceFunction siteForces = [&](const std::vector<double>& sites, std::vector<double>& forces) {
+        std::vector<Vec3>& positions = *data.positions;
+        const int numSites = bodies.getNumSites();
+        for (int s = 0; s < numSites; s++)
+            positions[index[s]] = Vec3(sites[3 * s], sites[3 * s + 1], sites[3 * s + 2]);
+        context.computeVirtualSites();
+        context.calcForcesAndEnergy(true, false, groups);
+        std::vector<Vec3>& all = *data.forces;
+        for (int site : virtualSites)
+            all[site] = Vec3();
+        for (int s = 0; s < numSites; s++)
+            for (int d = 0; d < 3; d++)
+                forces[3 * s + d] = all[index[s]][d];
+    };
+    PaperIntegrator saved(*paper);
+    previous = state;
+    const int substeps = std::max(1, static_cast<int>(std::lround(h / paper->getNextTimestep())));
+    std::string failure;
+    for (int i = 0; i < substeps && failure.empty(); i++) {
+        const FinishFigures figures = paper->step(siteForces);
+        char detail[128] = "";
+        if (!figures.finite || !figures.finiteOut)
+            std::snprintf(detail, sizeof(detail), "the state became non-finite");
+        else if (figures.moved + figures.turned > MaxStepDisplacement)
+            std::snprintf(detail, sizeof(detail), "a site moved up to %.3g nm in one step",
+                          figures.moved + figures.turned);
+        else if (figures.before > MaxDeviation)
+            std::snprintf(detail, sizeof(detail),
+                          "the axes came out %.2g from orthonormal (max |u_i.u_j - delta_ij|)", figures.before);
+        else
+            maxDeviation = std::fmax(maxDeviation, figures.after);
+        failure = detail;
+    }
+    if (!failure.empty()) {
+        paper = std::make_unique<PaperIntegrator>(saved);
+        diverged(context, integrator, failure);
+    }
+    takeUpPaperState(context);
+    remember(context);
+    data.time += h;
+    data.stepCount++;
+}
+
 void ReferenceIntegrateAxisStepKernel::execute(ContextImpl& context, const AxisIntegrator& integrator) {
+    if (integrator.getMethod() == "paper") {
+        executePaper(context, integrator);
+        return;
+    }
     synchronize(context, integrator);
     ReferencePlatform::PlatformData& data = platformData(context);
     const double h = integrator.getStepSize();
