@@ -71,12 +71,39 @@ def _build(folder: Path) -> Path | str:
 
 
 @pytest.fixture(scope="session")
-def core(tmp_path_factory):
-    """The C++ core's test library, loaded with ctypes."""
+def core_build(tmp_path_factory) -> Path:
+    """The C++ core's test library (built here unless ``OMM_AXES_CORE_TESTLIB`` names one)."""
     given = os.environ.get("OMM_AXES_CORE_TESTLIB")
     path = Path(given) if given else _build(tmp_path_factory.mktemp("corebuild"))
     if isinstance(path, str):
         pytest.skip(path)
+    return path
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("program", ["TestSplittingPhysics", "TestPaperScheme"])
+def test_core_physics_programs(core_build, program):
+    """The core's own physics checks (the ctest programs of native/core/tests) pass.
+
+    Slow for their compilation (the runs take well under a second); ``ctest`` runs them too.
+    """
+    if os.environ.get("OMM_AXES_CORE_TESTLIB"):
+        pytest.skip("OMM_AXES_CORE_TESTLIB names a library built elsewhere; run ctest in its build folder")
+    folder = core_build.parent
+    while not (folder / "CMakeCache.txt").exists():
+        folder = folder.parent
+    build = subprocess.run(
+        ["cmake", "--build", str(folder), "--target", program, "-j", "2"], capture_output=True, text=True, timeout=300
+    )
+    assert build.returncode == 0, build.stdout + build.stderr
+    result = subprocess.run([str(next(folder.rglob(program)))], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+@pytest.fixture(scope="session")
+def core(core_build):
+    """The C++ core's test library, loaded with ctypes."""
+    path = core_build
     lib = ctypes.CDLL(str(path))
     lib.oac_last_error.restype = ctypes.c_char_p
     lib.oac_kinetic_energy.restype = ctypes.c_double
