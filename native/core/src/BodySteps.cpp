@@ -1,5 +1,6 @@
 #include "omm_axes/BodySteps.h"
 #include <cmath>
+#include <limits>
 
 namespace OmmAxes {
 
@@ -516,6 +517,47 @@ double kineticEnergy(const BodyData& bodies, const BodyState& state) {
     for (int b = 0; b < bodies.getNumBodies(); b++)
         total += kineticEnergy(bodies.masses[b], &bodies.inertia[3 * b], &state.momenta[3 * b], &state.angular[3 * b]);
     return total;
+}
+
+// ---- divergence checks ----------------------------------------------------------------------------
+
+void combineFigures(FinishFigures& total, const FinishFigures& body) {
+    total.finite = total.finite && body.finite;
+    total.finiteOut = total.finiteOut && body.finiteOut;
+    total.moved = std::fmax(total.moved, body.moved);
+    total.turned = std::fmax(total.turned, body.turned);
+    total.before = std::fmax(total.before, body.before);
+    total.after = std::fmax(total.after, body.after);
+}
+
+FinishFigures splittingFigures(const BodyData& bodies, const BodyState& old, const BodyState& state, int body) {
+    FinishFigures figures;
+    const int m = bodies.numAxes[body];
+    double change = 0.0;
+    for (int d = 0; d < 3; d++) {
+        const double values[3] = {state.centers[3 * body + d], state.momenta[3 * body + d],
+                                  state.angular[3 * body + d]};
+        for (double x : values)
+            figures.finite = figures.finite && std::fabs(x) <= std::numeric_limits<double>::max();
+        figures.moved = std::fmax(figures.moved, std::fabs(state.centers[3 * body + d] - old.centers[3 * body + d]));
+    }
+    for (int j = 0; j < 9; j++) {
+        const double u = state.axes[9 * body + j];
+        figures.finite = figures.finite && std::fabs(u) <= std::numeric_limits<double>::max();
+        if (j < 3 * m) {
+            const double delta = u - old.axes[9 * body + j];
+            change += delta * delta;
+        }
+    }
+    figures.turned = bodies.radii[body] * std::sqrt(change);
+    figures.before = figures.after = axesDeviation(m, &state.axes[9 * body]);
+    figures.finiteOut = figures.finite;
+    return figures;
+}
+
+bool diverged(const FinishFigures& total) {
+    return !total.finite || !total.finiteOut || !(total.moved + total.turned <= MaxStepDisplacement) ||
+           !(total.before <= MaxDeviationBeforeCorrection);
 }
 
 // ---- whole steps ---------------------------------------------------------------------------------

@@ -254,15 +254,6 @@ void finishBody(const BodyData& bodies, int body, const double* raw, const doubl
         figures.finiteOut = figures.finiteOut && finite(out[j]);
 }
 
-void combineFigures(FinishFigures& total, const FinishFigures& body) {
-    total.finite = total.finite && body.finite;
-    total.finiteOut = total.finiteOut && body.finiteOut;
-    total.moved = std::fmax(total.moved, body.moved);
-    total.turned = std::fmax(total.turned, body.turned);
-    total.before = std::fmax(total.before, body.before);
-    total.after = std::fmax(total.after, body.after);
-}
-
 PaperIntegrator::PaperIntegrator(const BodyData& bodies, double timestep, double startTimestep, int startSteps,
                                  bool correct)
     : bodies(bodies), timestep(timestep), startTimestep(startTimestep), startSteps(startSteps), correct(correct),

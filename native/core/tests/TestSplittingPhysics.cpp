@@ -228,6 +228,31 @@ void testProjection() {
     check(momenta < 1e-11, "projection: ... and P and L", momenta, 1e-11);
 }
 
+void testDivergenceChecks() {
+    const BodyData bodies = mixedBodies();
+    const TestForce force(bodies, 50.0, 20.0, 0.25);
+    const SiteForceFunction forces = testForces(force);
+    BodyState state = randomState(bodies, 17, 1.0);
+    computeGeneralizedForces(bodies, state, forces);
+    auto figuresOf = [&](double timestep) {
+        BodyState next = state;
+        splittingStep(bodies, next, timestep, forces);
+        FinishFigures total;
+        for (int b = 0; b < bodies.getNumBodies(); b++)
+            combineFigures(total, splittingFigures(bodies, state, next, b));
+        return total;
+    };
+    const FinishFigures normal = figuresOf(0.002);
+    check(!diverged(normal), "divergence: a 2 fs step passes (largest site move, nm)", normal.moved + normal.turned,
+          MaxStepDisplacement);
+    const FinishFigures large = figuresOf(0.2);
+    check(diverged(large), "divergence: a 200 fs step is caught (largest site move, nm)", large.moved + large.turned,
+          MaxStepDisplacement);
+    state.momenta[0] = std::nan("");
+    const FinishFigures broken = figuresOf(0.002);
+    check(diverged(broken) && !broken.finite, "divergence: a NaN is caught", broken.finite ? 1.0 : 0.0, 0.0);
+}
+
 void testPhiloxKnownAnswers() {
     // Random123's kat_vectors for philox4x64 with 10 rounds.
     const std::uint64_t counters[3][4] = {
@@ -259,6 +284,7 @@ int main() {
     testEnergyConservation();
     testGeneralizedForcesAreDerivatives();
     testProjection();
+    testDivergenceChecks();
     testPhiloxKnownAnswers();
     std::printf("%d failure(s)\n", failures);
     return failures == 0 ? 0 : 1;

@@ -175,6 +175,38 @@ double correctSplittingAxes(const BodyData& bodies, BodyState& state, int body);
 /** Total kinetic energy of the state (kJ/mol). */
 double kineticEnergy(const BodyData& bodies, const BodyState& state);
 
+// ---- divergence checks ----------------------------------------------------------------------------
+
+/** The limits of AxisDynamics' divergence checks (omm_axes.core.dynamics). */
+constexpr double MaxStepDisplacement = 0.1;           // nm: a site's largest move in one step
+constexpr double MaxDeviationBeforeCorrection = 1e-2; // max |u_i.u_j - delta_ij| of a raw step
+
+/** What a step did to one body (finish_step's figures, before the reduction over bodies). */
+struct FinishFigures {
+    bool finite = true;    // every entry of raw finite
+    double moved = 0.0;    // largest |R - R_old| component (nm)
+    double turned = 0.0;   // radius * ||change of the dynamical rows|| (nm)
+    double before = 0.0;   // max |u_i.u_j - delta_ij| of the raw dynamical axes
+    double after = 0.0;    // the same after the correction
+    bool finiteOut = true; // every entry of out finite
+};
+
+/** The reduction of FinishFigures over bodies: finite flags and, or the maxima. */
+void combineFigures(FinishFigures& total, const FinishFigures& body);
+
+/**
+ * The figures of a splitting step of body b, from its state before (`old`) and after (`state`): every entry
+ * finite, the largest |R - R_old| component, radius * ||change of the dynamical rows of U||, and the deviation
+ * of the axes (before = after: the correction is left to correctSplittingAxes). A step has diverged (as
+ * AxisDynamics._check_step judges) when not finite, when moved + turned (maxima over bodies) exceeds
+ * MaxStepDisplacement, or when the deviation exceeds MaxDeviationBeforeCorrection.
+ */
+FinishFigures splittingFigures(const BodyData& bodies, const BodyState& old, const BodyState& state, int body);
+
+/** Whether reduced figures (of either scheme) say the step diverged: the rules of splittingFigures, or out not finite.
+ */
+bool diverged(const FinishFigures& total);
+
 // ---- whole steps over all bodies (serial; the plugin loops over bodies with its thread pool) -----
 
 /**

@@ -73,16 +73,6 @@ void gearAccept(double timestep, const double* y, double* history);
 void gearStartHistory(double timestep, double startTimestep, const double* y, const double* accelerations,
                       double* history);
 
-/** What finishBody measured of one body (finish_step's figures, before the reduction over bodies). */
-struct FinishFigures {
-    bool finite = true;    // every entry of raw finite
-    double moved = 0.0;    // largest |R - R_old| component (nm)
-    double turned = 0.0;   // radius * ||change of the dynamical rows|| (nm)
-    double before = 0.0;   // max |u_i.u_j - delta_ij| of the raw dynamical axes
-    double after = 0.0;    // the same after the correction
-    bool finiteOut = true; // every entry of out finite
-};
-
 /**
  * The section-4 correction and completion of one body's raw state (finish_step in the Lagrangian form):
  * when `correct`, (4.1)-(4.2) u_i += sum_k Delta_ik u_k, Delta_ij = (delta_ij - u_i.u_j) / (|u_i|^2 + |u_j|^2),
@@ -92,9 +82,6 @@ struct FinishFigures {
  */
 void finishBody(const BodyData& bodies, int body, const double* raw, const double* old, bool correct, double* out,
                 FinishFigures& figures);
-
-/** The reduction of FinishFigures over bodies: finite flags and, or the maxima. */
-void combineFigures(FinishFigures& total, const FinishFigures& body);
 
 /**
  * The paper scheme over all bodies, serial, with a site-force callback: the reference driver of the per-body
