@@ -23,10 +23,7 @@ namespace OmmAxes {
 
 namespace {
 
-/** Axes this far from orthonormal after a step have diverged (omm_axes.core.dynamics). */
-constexpr double MaxDeviation = 1e-2;
-/** A step that moves any site further than this (nm) has left molecular dynamics (omm_axes.core.dynamics). */
-constexpr double MaxStepDisplacement = 0.1;
+// MaxStepDisplacement and MaxDeviationBeforeCorrection (native/core/BodySteps.h): the Python dynamics' rules.
 /** Sites of a body displaced alike to within this (nm) were moved rigidly by translation (a barostat). */
 constexpr double TranslationTolerance = 1e-12;
 
@@ -412,7 +409,7 @@ void ReferenceIntegrateAxisStepKernel::executePaper(ContextImpl& context, const 
         else if (figures.moved + figures.turned > MaxStepDisplacement)
             std::snprintf(detail, sizeof(detail), "a site moved up to %.3g nm in one step",
                           figures.moved + figures.turned);
-        else if (figures.before > MaxDeviation)
+        else if (figures.before > MaxDeviationBeforeCorrection)
             std::snprintf(detail, sizeof(detail),
                           "the axes came out %.2g from orthonormal (max |u_i.u_j - delta_ij|)", figures.before);
         else
@@ -497,7 +494,7 @@ void ReferenceIntegrateAxisStepKernel::execute(ContextImpl& context, const AxisI
     }
     if (!std::isfinite(largest))
         diverged(context, integrator, "the state became non-finite");
-    if (deviated > MaxDeviation) {
+    if (deviated > MaxDeviationBeforeCorrection) {
         char detail[128];
         std::snprintf(detail, sizeof(detail), "the axes came out %.2g from orthonormal (max |u_i.u_j - delta_ij|)",
                       deviated);
