@@ -72,6 +72,7 @@ target_compile_definitions(OmmAxesPlugin PRIVATE OMM_AXES_OPENMM_VERSION="${OPEN
 add_library(OmmAxesPluginReference SHARED
     platforms/reference/src/ReferenceAxisKernelFactory.cpp
     platforms/reference/src/ReferenceAxisKernels.cpp
+    platforms/reference/src/ReferencePaperStepper.cpp
 )
 target_include_directories(OmmAxesPluginReference PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/platforms/reference/include)
 target_link_libraries(OmmAxesPluginReference PRIVATE OmmAxesPlugin OmmAxesCore)

@@ -54,9 +54,9 @@ __all__ = [
 BACKENDS = ("auto", "native", "python")
 #: The schemes the plugin implements (the others: backend="python").
 NATIVE_METHODS = ("splitting", "paper")
-#: The schemes ``backend="auto"`` takes natively. The paper scheme is left out for now: its native
-#: checkpoints keep the state but start the scheme's history again (PaperIntegrator of native/core has no
-#: way yet to restore its Nordsieck history), where the Python backend continues bit for bit.
+#: The schemes ``backend="auto"`` takes natively. The paper scheme, the default method, runs natively when
+#: asked for (``backend="native"``); "auto" keeps it on the Python backend for now, whose engine
+#: (``integrator.dynamics``) the run engine, the validation and the paper scheme's tests read.
 AUTO_METHODS = ("splitting",)
 
 #: The backend of integrators made without ``backend=``: ``$OMM_AXES_BACKEND``, else "auto".

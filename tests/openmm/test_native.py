@@ -125,6 +125,7 @@ def _propane(integrator, platform: str = "Reference", cells: int = 2, seed: int 
     "make",
     [
         lambda: omm_axes.AxisIntegrator(2.1 * unit.femtoseconds, "splitting", backend="native"),
+        lambda: omm_axes.AxisIntegrator(2.1 * unit.femtoseconds, "paper", backend="native"),
         lambda: omm_axes.AxisLangevinIntegrator(300, 1.0, 0.004, seed=3, backend="native"),
         lambda: omm_axes.AxisCSVRIntegrator(300, 0.1, 0.004, seed=3, backend="native"),
     ],
@@ -133,7 +134,10 @@ def test_native_checkpoint_continues_bit_identically_on_reference(tmp_path, make
     straight = _propane(make())
     straight.step(100)
     resumed = _propane(make())
-    resumed.step(50)
+    resumed.step(1)  # for the paper scheme: saved inside its Runge-Kutta start, and again in its multistep part
+    resumed.saveCheckpoint(str(tmp_path / "start.chk"))
+    resumed.loadCheckpoint(str(tmp_path / "start.chk"))
+    resumed.step(49)
     path = tmp_path / "run.chk"
     resumed.saveCheckpoint(str(path))
     # Into a fresh Simulation whose integrator has never stepped (the bodies come from the checkpoint).
@@ -276,8 +280,7 @@ def test_backend_choice_is_checked_and_explained_in_one_line():
         assert "\n" not in str(raised.value)
     with pytest.raises(ValueError, match="backend='python'"):
         resolve_backend("native", "paper", "lagrangian", correction="exact")
-    # auto takes the plugin for the splitting (when built), and Python for the paper scheme, whose native
-    # checkpoints restart its history.
+    # auto takes the plugin for the splitting (when built), and Python for the paper scheme (native when asked).
     assert resolve_backend("auto", "paper") == "python"
     assert resolve_backend("auto", "splitting") == ("native" if AVAILABLE else "python")
     python = omm_axes.AxisIntegrator(0.002, "splitting", backend="python")

@@ -9,7 +9,7 @@
 
 #include "omm_axes/AxisKernels.h"
 #include "omm_axes/BodyData.h"
-#include "omm_axes/PaperScheme.h"
+#include "ReferencePaperStepper.h"
 #include "openmm/Vec3.h"
 #include "openmm/internal/ThreadPool.h"
 #include <functional>
@@ -48,7 +48,7 @@ private:
     void computeForces(OpenMM::ContextImpl& context, const AxisIntegrator& integrator);
     /** Keep what the Context now holds, to recognise at the next step what others changed. */
     void remember(OpenMM::ContextImpl& context);
-    /** One step of the paper scheme (PaperIntegrator of native/core, forces from the Context). */
+    /** One step of the paper scheme (ReferencePaperStepper.h, forces from the Context). */
     void executePaper(OpenMM::ContextImpl& context, const AxisIntegrator& integrator);
     /** The paper scheme's y (R, R-dot, U, U-dot per body) from the body state; its history restarts. */
     void startPaper(const AxisIntegrator& integrator);
@@ -75,7 +75,7 @@ private:
     std::vector<int> virtualSites;  // particles OpenMM places (their force rows are cleared)
     std::vector<char> bodyFlags;
     std::vector<double> bodyValues, bodyDeviations;
-    std::unique_ptr<PaperIntegrator> paper;  // the paper scheme's state and history (method "paper")
+    std::unique_ptr<PaperStepper> paper;  // the paper scheme's state and history (method "paper")
     double paperTimestep = 0.0;
     bool moved = false;  // synchronize took up a change: the paper scheme starts again from it
     double maxDeviation = 0.0;

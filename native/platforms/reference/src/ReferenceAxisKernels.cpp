@@ -334,8 +334,8 @@ void ReferenceIntegrateAxisStepKernel::checkAndPlace(int b, double* positions) {
 
 void ReferenceIntegrateAxisStepKernel::startPaper(const AxisIntegrator& integrator) {
     const double h = integrator.getStepSize();
-    paper = std::make_unique<PaperIntegrator>(bodies, h, h / integrator.getStartSubsteps(),
-                                              integrator.getStartSubsteps() * integrator.getStartIntervals(), true);
+    paper = std::make_unique<PaperStepper>(bodies, h, h / integrator.getStartSubsteps(),
+                                           integrator.getStartSubsteps() * integrator.getStartIntervals());
     paperTimestep = h;
     const int n = bodies.getNumBodies();
     std::vector<double> y(PaperStateSize * static_cast<std::size_t>(n));
@@ -381,44 +381,36 @@ void ReferenceIntegrateAxisStepKernel::executePaper(ContextImpl& context, const 
     const double h = integrator.getStepSize();
     if (!paper || moved || h != paperTimestep)
         startPaper(integrator);  // a new state, or setStepSize(): the scheme starts again, as in Python
-    const int* index = bodies.siteParticles.data();
     const int groups = integrator.getIntegrationForceGroups();
-    SiteForceFunction siteForces = [&](const std::vector<double>& sites, std::vector<double>& forces) {
-        std::vector<Vec3>& positions = *data.positions;
-        const int numSites = bodies.getNumSites();
-        for (int s = 0; s < numSites; s++)
-            positions[index[s]] = Vec3(sites[3 * s], sites[3 * s + 1], sites[3 * s + 2]);
+    PaperStepper::ForceEvaluation forces = [&]() -> const double* {
         context.computeVirtualSites();
         context.calcForcesAndEnergy(true, false, groups);
         std::vector<Vec3>& all = *data.forces;
         for (int site : virtualSites)
             all[site] = Vec3();
-        for (int s = 0; s < numSites; s++)
-            for (int d = 0; d < 3; d++)
-                forces[3 * s + d] = all[index[s]][d];
+        return flat(all);
     };
-    PaperIntegrator saved(*paper);
+    PaperStepper::BodyLoop loop = [&](const std::function<void(int, int)>& task) { forEachBody(context, task); };
     previous = state;
     const int substeps = std::max(1, static_cast<int>(std::lround(h / paper->getNextTimestep())));
-    std::string failure;
-    for (int i = 0; i < substeps && failure.empty(); i++) {
-        const FinishFigures figures = paper->step(siteForces);
-        char detail[128] = "";
-        if (!figures.finite || !figures.finiteOut)
-            std::snprintf(detail, sizeof(detail), "the state became non-finite");
-        else if (figures.moved + figures.turned > MaxStepDisplacement)
-            std::snprintf(detail, sizeof(detail), "a site moved up to %.3g nm in one step",
-                          figures.moved + figures.turned);
-        else if (figures.before > MaxDeviationBeforeCorrection)
-            std::snprintf(detail, sizeof(detail),
-                          "the axes came out %.2g from orthonormal (max |u_i.u_j - delta_ij|)", figures.before);
-        else
-            maxDeviation = std::fmax(maxDeviation, figures.after);
-        failure = detail;
-    }
-    if (!failure.empty()) {
-        paper = std::make_unique<PaperIntegrator>(saved);
-        diverged(context, integrator, failure);
+    for (int i = 0; i < substeps; i++) {
+        const FinishFigures figures = paper->step(loop, flat(*data.positions), forces);
+        if (OmmAxes::diverged(figures)) {
+            // The stepper kept its state; the Context gets the body state of the step's start back.
+            char detail[160];
+            if (!figures.finite || !figures.finiteOut)
+                std::snprintf(detail, sizeof(detail), "the state became non-finite");
+            else if (figures.before > MaxDeviationBeforeCorrection)
+                std::snprintf(detail, sizeof(detail),
+                              "the axes came out %.2g from orthonormal (max |u_i.u_j - delta_ij|)", figures.before);
+            else
+                std::snprintf(detail, sizeof(detail), "a site moved up to %.3g nm in one step",
+                              figures.moved + figures.turned);
+            if (i > 0)
+                startPaper(integrator);  // part of an OpenMM step was taken: begin again from its start
+            diverged(context, integrator, detail);
+        }
+        maxDeviation = std::fmax(maxDeviation, figures.after);
     }
     takeUpPaperState(context);
     remember(context);
@@ -578,6 +570,10 @@ void ReferenceIntegrateAxisStepKernel::createCheckpoint(ContextImpl& context, st
     for (const std::vector<double>* part : {&state.centers, &state.momenta, &state.axes, &state.angular,
                                             &state.centerForces, &state.axisForces})
         writeVector(stream, *part);
+    const char hasPaper = paper && !moved ? 1 : 0;
+    stream.write(&hasPaper, 1);
+    if (hasPaper)
+        paper->save(stream);
 }
 
 void ReferenceIntegrateAxisStepKernel::loadCheckpoint(ContextImpl& context, const AxisIntegrator& integrator,
@@ -597,6 +593,15 @@ void ReferenceIntegrateAxisStepKernel::loadCheckpoint(ContextImpl& context, cons
     valid = flag != 0;
     // The Context's positions and velocities come from the same checkpoint: they are the body state's sites.
     trustContext = valid;
+    char hasPaper = 0;
+    stream.read(&hasPaper, 1);
+    paper.reset();
+    moved = false;
+    if (hasPaper) {
+        paper = std::make_unique<PaperStepper>(bodies, integrator.getStepSize(), 1.0, 1);
+        paper->load(stream);
+        paperTimestep = paper->getTimestep();
+    }
 }
 
 } // namespace OmmAxes
