@@ -10,8 +10,9 @@ Contenders, all on the same propane System, platform and machine:
 ``paper``, ``splitting``, ``rk5``, ``rk4``
     :class:`~omm_axes.openmm.integrator.AxisIntegrator` with each scheme and its compiled kernels
     (numba); with the suffix ``_numpy`` (``paper_numpy``, ...) the NumPy reference implementation.
-    With the suffix ``_native`` (``splitting_native``, ``axis_langevin_native``, ``axis_csvr_native``)
-    the native backend: the compiled OpenMM plugin steps inside OpenMM (:mod:`omm_axes.openmm.native`).
+    With the suffix ``_native`` (``splitting_native``, ``paper_native``, ``axis_langevin_native``,
+    ``axis_csvr_native``) the native backend: the compiled OpenMM plugin steps inside OpenMM
+    (:mod:`omm_axes.openmm.native`).
     A further suffix ``@K`` steps in calls of ``step(K)``, as ``Simulation.step`` does between
     reports every K steps (``paper@1``, ``paper_numpy@10``): the per-call overhead; without it one
     call makes all the timed steps.
@@ -73,7 +74,7 @@ INTEGRATORS = ("paper", "splitting", "rk5", "rk4")
 #: The thermostatted AxisIntegrators (the splitting scheme with a thermostat); they take _numpy and @K too.
 THERMOSTATS = ("axis_langevin", "axis_csvr")
 #: The contenders that also come as NAME_native: the native backend (the compiled plugin).
-NATIVE = ("splitting", *THERMOSTATS)
+NATIVE = ("splitting", "paper", *THERMOSTATS)
 #: The contenders that take the suffix +npt (a MonteCarloBarostat in the System).
 BAROSTATTED = ("langevin", *THERMOSTATS)
 DEFAULT_MOLECULES = (16, 250, 2000, 8192)

@@ -173,7 +173,7 @@ def _parser() -> argparse.ArgumentParser:
         nargs="+",
         default=["force", "verlet", "paper", "paper_numpy", "splitting", "splitting_numpy", "rk4", "numpy"],
         help="force, verlet, numpy, or a scheme (paper, splitting, rk5, rk4) with _numpy for the NumPy path, "
-        "_native for the compiled plugin (splitting, axis_langevin, axis_csvr), and @K for calls of step(K)",
+        "_native for the compiled plugin (splitting, paper, axis_langevin, axis_csvr), and @K for calls of step(K)",
     )
     bench.add_argument("--platform", default="CPU", help="OpenMM platform (default CPU)")
     bench.add_argument("--repetitions", type=_positive_int, default=3)
