@@ -7,8 +7,11 @@ STAMP := $(VENV)/.installed
 
 .PHONY: run test lint clean
 
+# The native plugin's sources too: pip install -e . rebuilds it when they change.
+NATIVE_SOURCES := setup.py $(shell find native -name '*.cpp' -o -name '*.h' -o -name '*.i' -o -name CMakeLists.txt)
+
 # The package and its dependencies alone: enough for `omm-axes run` and for scripts that import omm_axes.
-$(RUN_STAMP): pyproject.toml
+$(RUN_STAMP): pyproject.toml $(NATIVE_SOURCES)
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(VENV)/bin/python -m pip install --quiet -e .
@@ -17,6 +20,7 @@ $(RUN_STAMP): pyproject.toml
 # Everything: the test extra (pytest, ruff, mypy) with plots, sweeps and validation.
 $(STAMP): $(RUN_STAMP)
 	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
+	$(VENV)/bin/python -m omm_axes.openmm.native  # one line: the native plugin built, or why not
 	touch $(STAMP)
 
 run: $(RUN_STAMP)
