@@ -38,6 +38,7 @@ __all__ = [
     "DynamicsCheckpoint",
     "IntegrationError",
     "RigidState",
+    "scaled_centers",
     "validate_settings",
 ]
 
@@ -80,6 +81,22 @@ def _checked_array(value: Any, shape: tuple[int, ...], name: str, row: str) -> N
         bad = int(np.flatnonzero(~finite)[0])
         raise ValueError(f"{name} must be finite; {row} {bad} is {array[bad].tolist()}")
     return array
+
+
+def scaled_centers(
+    centers: NDArray, masses: NDArray, molecules: NDArray[np.int64] | None, scale: float
+) -> NDArray[np.float64]:
+    """Body centres after scaling by ``scale`` about the origin, molecule by molecule.
+
+    Without ``molecules`` every centre is scaled; with them (a label per body) each molecule's
+    centre of mass is scaled and its bodies are translated with it, so distances inside it are kept.
+    """
+    if molecules is None:
+        return scale * centers
+    total = np.bincount(molecules, weights=masses)
+    molecule_centers = np.stack([np.bincount(molecules, weights=masses * centers[:, d]) for d in range(3)], axis=1)
+    molecule_centers /= np.where(total > 0, total, 1.0)[:, None]
+    return centers + (scale - 1.0) * molecule_centers[molecules]
 
 
 @dataclass(frozen=True)
@@ -217,6 +234,9 @@ class AxisDynamics:
         self._potential_cache: tuple[int, float] | None = None
         self._corrected_deviation: float | None = None
         self._version = 0
+        #: A molecule label per body (bodies of one flexible molecule share one) or None: each body its own.
+        #: :meth:`scale_centers` moves each molecule whole, so the constraints between its bodies are kept.
+        self.molecules: NDArray[np.int64] | None = None
 
     def _scheme_arguments(self) -> dict[str, Any]:
         """Arguments of ``make_method`` for the settings, with what the scheme takes from the form."""
@@ -548,6 +568,8 @@ class AxisDynamics:
     def scale_centers(self, scale: float) -> None:
         """Scale every centre of mass about the origin by ``scale``; axes and velocities are kept.
 
+        With :attr:`molecules` set, each molecule's centre of mass is scaled and its bodies move with it.
+
         The move of a Monte Carlo barostat, which scales the molecules' centres with the box. It
         is no solution of the equations, so the scheme's history belongs to a trajectory that
         has ended: the splitting scheme recomputes its forces at the new positions (one force
@@ -560,7 +582,7 @@ class AxisDynamics:
             raise ValueError(f"scale must be a positive finite number, got {scale}")
         y = self._y.copy()
         centers, _, _, _ = self.form.unpack(y)
-        centers *= scale
+        centers[...] = scaled_centers(centers, self.bodies.masses, self.molecules, scale)
         if not self._method.positions_changed(y):
             self._method = make_method(**self._method_settings)
         self._set_y(y)

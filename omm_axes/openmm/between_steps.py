@@ -30,7 +30,8 @@ and the scheme's history, and only the integrator knows those.
   ``MonteCarloTemperature`` (K) at each attempt, so ``context.setParameter`` works as with
   OpenMM. The volume scale s starts at 0.01 V and adapts as OpenMM's: after every 10 attempts,
   below 25 % accepted it is divided by 1.1, above 75 % multiplied by 1.1 (at most 0.3 V), and
-  the counts restart. After an accepted move the splitting scheme recomputes its forces at the
+  the counts restart. A flexible molecule (a constraint cluster held by RATTLE) is scaled
+  whole, by its centre of mass, and counts once in N. After an accepted move the splitting scheme recomputes its forces at the
   new positions (one force evaluation), a Runge-Kutta scheme needs nothing, and the paper's
   predictor-corrector starts again with its Runge-Kutta start (its Nordsieck vector holds the
   derivatives of a trajectory that the move has ended; no transformation of it is exact). The
@@ -68,7 +69,7 @@ from typing import Protocol
 import numpy as np
 import openmm
 
-from omm_axes.core.dynamics import AxisDynamics
+from omm_axes.core.dynamics import AxisDynamics, scaled_centers
 from omm_axes.units import BOLTZMANN
 
 __all__ = [
@@ -270,7 +271,7 @@ class MonteCarloVolumeMove:
         initial_energy, _ = dynamics.forces.compute(dynamics.site_positions())
         length_scale = (new_volume / volume) ** (1.0 / 3.0)
         state = dynamics.state
-        trial_sites = dynamics.bodies.site_positions(length_scale * state.centers, state.axes)
+        trial_sites = dynamics.bodies.site_positions(scaled_centers(state.centers, dynamics.bodies.masses, dynamics.molecules, length_scale), state.axes)
         context.setPeriodicBoxVectors(*(length_scale * box))
         try:
             final_energy, _ = dynamics.forces.compute(trial_sites)
@@ -280,7 +281,8 @@ class MonteCarloVolumeMove:
             raise
         pressure = context.getParameter(openmm.MonteCarloBarostat.Pressure()) * BAR
         kt = BOLTZMANN * context.getParameter(openmm.MonteCarloBarostat.Temperature())
-        n_molecules = dynamics.bodies.n_bodies
+        molecules = dynamics.molecules
+        n_molecules = dynamics.bodies.n_bodies if molecules is None else int(np.unique(molecules).size)
         w = (
             final_energy
             - initial_energy

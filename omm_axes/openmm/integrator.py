@@ -58,6 +58,7 @@ Copying or pickling the integrator raises TypeError.
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import warnings
 import weakref
@@ -80,6 +81,7 @@ from omm_axes.core.settings import validate_settings
 from omm_axes.openmm.between_steps import GLOBAL_VARIABLES as _BETWEEN_STEP_VARIABLES
 from omm_axes.openmm.between_steps import BetweenStepAction, MonteCarloVolumeMove, between_step_actions
 from omm_axes.openmm.forces import _HAS_DIRECT_COPY, OpenMMForces
+from omm_axes.openmm.hybrid import hybrid_settings
 from omm_axes.openmm.system import SystemBodies, bodies_from_system
 from omm_axes.units import BOLTZMANN, to_md
 
@@ -156,7 +158,9 @@ class AxisIntegrator(openmm.CustomIntegrator):
     ----------
     timestep : float or Quantity
         Step size h (ps, or a time quantity), as for ``VerletIntegrator``.
-    method : {"paper", "rk5", "rk4", "splitting"}
+    method : {None, "paper", "rk5", "rk4", "splitting"}
+        None (the default): ``"paper"`` for a System of rigid bodies and free particles, ``"splitting"``
+        where it has flexible parts (:mod:`omm_axes.openmm.hybrid`), decided when the Context is taken up.
         ``"paper"``: RK5 start, then the seventh-order predictor-corrector (Gear's in the
         Lagrangian form, one force evaluation per step; see :mod:`omm_axes.core.schemes`).
         ``"splitting"``: the symplectic, time-reversible second-order splitting with exact
@@ -193,7 +197,7 @@ class AxisIntegrator(openmm.CustomIntegrator):
     def __init__(
         self,
         timestep: Any,
-        method: str = "paper",
+        method: str | None = None,
         *,
         form: str = "lagrangian",
         correction: str | None = "paper",
@@ -222,6 +226,8 @@ class AxisIntegrator(openmm.CustomIntegrator):
         if int(start_substeps) < 1 or int(start_intervals) < 1:
             raise ValueError("start_substeps and start_intervals must be at least 1")
         # Everything is checked before anything is built.
+        self._method_defaulted = method is None
+        method = "paper" if method is None else method
         self._settings = validate_settings(
             method,
             form,
@@ -322,10 +328,12 @@ class AxisIntegrator(openmm.CustomIntegrator):
         found = bodies_from_system(system, positions, self._groups)
         if shapes_from_checkpoint:
             found = self._stored_shapes(found)
+        settings, method_options = hybrid_settings(self._settings, found, system, self, self._method_defaulted)
+        self._settings = settings
+        self._row_slots = settings.history_layout.values_per_site // 3
         self._system_bodies = found
         backend = OpenMMForces(None, context=context)
         forces = backend if found.identity_order else _PermutedForces(backend, found.order)
-        settings = self._settings
         self._dynamics = AxisDynamics(
             found.bodies,
             forces,
@@ -335,9 +343,10 @@ class AxisIntegrator(openmm.CustomIntegrator):
             start_steps=settings.start_steps,
             form=settings.form,
             correction=settings.correction,
-            method_options=dict(settings.method_options),
+            method_options=method_options,
             kernels=self._kernels,
         )
+        self._dynamics.molecules = found.molecules
         try:
             # CMMotionRemover, MonteCarloBarostat, AndersenThermostat: applied before each step; others refused here.
             self._between_steps = between_step_actions(system.getForces(), context, self._dynamics, self)
@@ -368,9 +377,7 @@ class AxisIntegrator(openmm.CustomIntegrator):
             stop = start + body.n_sites
             bodies.append(RigidBody.from_principal_frame(body.masses, lambdas[start], coordinates[start:stop]))
             start = stop
-        return SystemBodies(
-            bodies, found.order, found.n_particles, found.removed_degrees_of_freedom, found.constraints_independent
-        )
+        return dataclasses.replace(found, bodies=bodies)
 
     # -- state exchange with the Context ---------------------------------------------------------
 
@@ -620,9 +627,11 @@ class AxisIntegrator(openmm.CustomIntegrator):
 
     @property
     def degrees_of_freedom(self) -> int:
-        """6 per non-linear body, 5 per linear body, 3 per free particle, minus 3 with a CMMotionRemover."""
+        """6 per non-linear body, 5 per linear body, 3 per free or flexible particle, minus 1 per constraint of the
+        flexible molecules, minus 3 with a CMMotionRemover: OpenMM's count."""
         dynamics = self.dynamics
-        return dynamics.bodies.degrees_of_freedom - self._engine()[1].removed_degrees_of_freedom
+        found = self._engine()[1]
+        return dynamics.bodies.degrees_of_freedom - found.removed_degrees_of_freedom - found.n_flexible_constraints
 
     def kinetic_energies(self) -> dict[str, float]:
         """Translational, rotational and total kinetic energy of the bodies (kJ/mol)."""
@@ -647,7 +656,7 @@ class AxisIntegrator(openmm.CustomIntegrator):
         result["temperature"] = self.computeSystemTemperature().value_in_unit(unit.kelvin)
         n_bodies = dynamics.bodies.n_bodies
         counts = {
-            "translational": 3 * n_bodies - found.removed_degrees_of_freedom,
+            "translational": 3 * n_bodies - found.removed_degrees_of_freedom - found.n_flexible_constraints,
             "rotational": dynamics.bodies.degrees_of_freedom - 3 * n_bodies,
         }
         for part, dof in counts.items():

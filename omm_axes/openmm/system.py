@@ -17,15 +17,24 @@ it exactly where OpenMM's ``computeVirtualSites`` would. A virtual site may have
 allow it: average sites need weights that add to 1 (OpenMM already demands that of the origin
 weights of a local-coordinates site, and x and y weights that add to 0).
 
-What is refused, before any constraint solver sees the System (one-line ValueError naming the
-particles):
+Flexible clusters. A cluster that its constraints do not make rigid (a CH3 held by three C-H
+constraints, an HBonds star or chain, a straight chain held by bond constraints: fewer than
+3M - 6 constraints, or :func:`~omm_axes.core.rigidbody.check_rigid` refuses it) is *flexible*: each
+of its particles is a point body, and its constraints are held by RATTLE in the step
+(:mod:`omm_axes.core.constraints`, :mod:`omm_axes.core.schemes.hybrid`); a rigid part inside such a
+molecule (a constrained triangle on a flexible chain) is held the same way. They are
+:attr:`SystemBodies.flexible_pairs` (body indices) and :attr:`SystemBodies.flexible_distances`; each
+flexible cluster is one molecule of :attr:`SystemBodies.molecules` (a barostat moves it whole).
+Explicit groups are always rigid.
+
+What is refused, before any constraint solver sees the System (one-line ValueError naming a
+few particles and their count):
 
 * a constrained triangle whose distances fit only a straight (degenerate) triangle, or none:
   its three constraints are dependent and OpenMM's solver returns NaN;
-* a cluster whose particles lie on a line and whose constraints fix bond lengths only: bending
-  is free, so it is not a rigid body (list it in explicit groups to move it as a rigid rod);
-* a cluster that its constraints do not make rigid (:func:`~omm_axes.core.rigidbody.check_rigid`,
-  which accepts planar clusters held by all pair distances, or more generally by trilateration);
+* a flexible cluster whose constraints are dependent (a planar ring held by all its pair
+  distances inside a flexible molecule): no projection onto them is defined;
+* a virtual site whose parents are flexible particles;
 * shapes that :meth:`~omm_axes.core.rigidbody.RigidBody.from_sites` refuses (nearly linear);
 * a virtual site whose parents span several bodies or free particles, of another kind
   (``SymmetrySite``), with weights a rigid motion would not carry along, in a constraint, with a
@@ -35,7 +44,7 @@ particles):
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -43,6 +52,7 @@ from numpy.typing import NDArray
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from omm_axes.core.constraints import BondConstraints
 from omm_axes.core.rigidbody import RigidBody, check_rigid, rigidity_matrix, spanned_dimension
 
 __all__ = [
@@ -50,6 +60,7 @@ __all__ = [
     "VirtualSiteDefinition",
     "bodies_from_system",
     "constrained_shape",
+    "describe_particles",
     "virtual_site_definitions",
 ]
 
@@ -61,7 +72,7 @@ class SystemBodies:
     Attributes
     ----------
     bodies : list of RigidBody
-        In order of their first particle.
+        In order of their first particle (a flexible cluster's particles are point bodies).
     order : ndarray of int, shape=(n_particles,)
         ``order[s]`` is the particle of site ``s`` (sites in body order).
     n_particles : int
@@ -72,6 +83,12 @@ class SystemBodies:
         4 or more sites, or more constraints than 3M - 6 in 3-D). OpenMM's constraint solver
         returns NaN for such constraints from any state that violates them, so a state must then
         be made rigid by the projection onto rigid motion alone.
+    flexible_pairs : ndarray of int, shape=(n_flexible_constraints, 2)
+        The constraints of the flexible clusters, as pairs of body indices (point bodies).
+    flexible_distances : ndarray, shape=(n_flexible_constraints,)
+        Their distances (nm).
+    molecules : ndarray of int, shape=(n_bodies,) or None
+        A molecule label per body: the bodies of one flexible cluster share one; None: every body its own.
     """
 
     bodies: list[RigidBody]
@@ -79,10 +96,39 @@ class SystemBodies:
     n_particles: int
     removed_degrees_of_freedom: int
     constraints_independent: bool = True
+    flexible_pairs: NDArray[np.int64] = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
+    flexible_distances: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    molecules: NDArray[np.int64] | None = None
 
     @property
     def identity_order(self) -> bool:
         return bool(np.array_equal(self.order, np.arange(self.n_particles)))
+
+    @property
+    def n_flexible_constraints(self) -> int:
+        """Constraints held by RATTLE; each removes one degree of freedom."""
+        return len(self.flexible_pairs)
+
+    @property
+    def flexible_particles(self) -> NDArray[np.int64]:
+        """The System's particles in flexible clusters."""
+        return self.order[np.unique(self.flexible_pairs)] if self.n_flexible_constraints else np.zeros(0, np.int64)
+
+    def bond_constraints(self, tolerance: float) -> BondConstraints | None:
+        """The flexible clusters' constraints between bodies at ``tolerance`` (relative), None without any."""
+        if not self.n_flexible_constraints:
+            return None
+        masses = np.array([body.mass for body in self.bodies])
+        return BondConstraints(self.flexible_pairs, self.flexible_distances, masses, tolerance)
+
+
+def describe_particles(particles: Any, shown: int = 6) -> str:
+    """``particles [0, 1, 2, 3]`` or, for many, ``particles [0, 1, 2, 3, 4, 5, ...] (1234 in all)``."""
+    listed = [int(p) for p in particles]
+    if len(listed) <= shown + 2:
+        return f"particles {listed}"
+    head = ", ".join(map(str, listed[:shown]))
+    return f"particles [{head}, ...] ({len(listed)} in all)"
 
 
 #: Relative singular value of a solved shape below which it is completed in its plane or line. The default
@@ -374,17 +420,35 @@ def bodies_from_system(system, positions: Any, groups: Sequence[Sequence[int]] |
                 )
 
     shapes: dict[tuple, tuple[RigidBody, bool]] = {}
-    bodies = []
+    bodies: list[RigidBody] = []
     order_parts = []
     all_independent = True
+    flexible_pairs: list[NDArray] = []
+    flexible_distances: list[NDArray] = []
+    molecules: list[int] = []
     for c, cluster in enumerate(clusters):
         sites_of = carried.get(c, [])
-        order_parts.append(np.concatenate([cluster, [d.particle for d in sites_of]]).astype(np.int64))
         if cluster.size == 1:
+            order_parts.append(np.concatenate([cluster, [d.particle for d in sites_of]]).astype(np.int64))
             bodies.append(RigidBody.point_mass(masses[cluster[0]]))
+            molecules.append(c)
             continue
         mine = by_cluster[bounds[c] : bounds[c + 1]]
         local = local_index[pairs[mine]]
+        if groups is None:
+            _refuse_degenerate_triangle(cluster.tolist(), local, distances[mine])
+        if groups is None and _is_flexible(positions[cluster], local):
+            _check_flexible(cluster, positions[cluster], local, sites_of)
+            first = len(bodies)
+            for particle in cluster:
+                order_parts.append(np.array([particle], dtype=np.int64))
+                bodies.append(RigidBody.point_mass(masses[particle]))
+                molecules.append(c)
+            flexible_pairs.append(first + local)
+            flexible_distances.append(distances[mine])
+            continue
+        order_parts.append(np.concatenate([cluster, [d.particle for d in sites_of]]).astype(np.int64))
+        molecules.append(c)
         for k, definition in enumerate(sites_of):
             local_index[definition.particle] = cluster.size + k
         key = (
@@ -408,7 +472,65 @@ def bodies_from_system(system, positions: Any, groups: Sequence[Sequence[int]] |
 
     removed = 3 if any(isinstance(f, openmm.CMMotionRemover) for f in system.getForces()) else 0
     order = np.concatenate(order_parts).astype(np.int64)
-    return SystemBodies(bodies, order, n_particles, removed, all_independent)
+    if not flexible_pairs:
+        return SystemBodies(bodies, order, n_particles, removed, all_independent)
+    return SystemBodies(
+        bodies,
+        order,
+        n_particles,
+        removed,
+        all_independent,
+        np.concatenate(flexible_pairs).astype(np.int64),
+        np.concatenate(flexible_distances),
+        np.array(molecules, dtype=np.int64),
+    )
+
+
+#: Largest flexible cluster (in constraints) whose constraints are checked for independence at detection:
+#: the dense rank costs O(n^2 M); a larger one's dependence shows as a singular projection in the first step.
+_RANK_CHECKED_CONSTRAINTS = 400
+
+
+def _is_flexible(sites: NDArray, local: NDArray) -> bool:
+    """Whether a cluster's constraints leave it flexible (it is then held by RATTLE, not moved as a body).
+
+    Fewer than 3M - 6 distance constraints never make M >= 3 sites rigid (every solution set of
+    n equations in 3M unknowns has dimension at least 3M - n, and rigid motions take only 6 of
+    them; trilateration, the planar case of :func:`check_rigid`, needs 3 per site beyond a triangle);
+    a collinear chain (M >= 3) bends freely; otherwise :func:`check_rigid` decides.
+    """
+    n_sites = len(sites)
+    if n_sites <= 2:
+        return False
+    if len(local) < 3 * n_sites - 6 or spanned_dimension(sites) <= 1:
+        return True
+    try:
+        check_rigid(sites, local)
+    except ValueError:
+        return True
+    return False
+
+
+def _check_flexible(cluster: NDArray, sites: NDArray, local: NDArray, sites_of: list[VirtualSiteDefinition]) -> None:
+    """Refuse a flexible cluster RATTLE cannot hold: dependent constraints, virtual sites on it."""
+    who = describe_particles(cluster)
+    if sites_of:
+        raise ValueError(
+            f"virtual sites {[d.particle for d in sites_of][:6]} sit on {who}, whose constraints do not make them "
+            "rigid; this integrator places virtual sites on rigid bodies only: constrain that molecule rigid or "
+            "integrate this System with an OpenMM integrator"
+        )
+    if len(local) > _RANK_CHECKED_CONSTRAINTS:
+        return
+    matrix = rigidity_matrix(sites, local)
+    rank = int(np.linalg.matrix_rank(matrix, tol=1e-8 * float(np.abs(matrix).max())))
+    if rank == len(local):
+        return
+    raise ValueError(
+        f"{who}: their {len(local)} constraints are dependent (a rigid part held by more distances than it needs, "
+        "such as a planar ring with all its pair distances, inside a flexible molecule), so no constraint solver "
+        "can hold them; remove the redundant constraints (keep bonds and independent angles)"
+    )
 
 
 def _virtual_sites_by_cluster(
@@ -449,8 +571,22 @@ def _with_virtual_sites(
         return body.with_massless_sites(np.array(shape[cluster.size :]))
     except ValueError as error:
         raise ValueError(
-            f"virtual sites {[d.particle for d in sites_of]} of particles {cluster.tolist()}: {error}"
+            f"virtual sites {[d.particle for d in sites_of][:6]} of {describe_particles(cluster)}: {error}"
         ) from None
+
+
+def _refuse_degenerate_triangle(particles: list[int], local: NDArray, distances: NDArray) -> None:
+    """Raise for a constrained triangle that only a straight triangle fits (its constraints are dependent)."""
+    triangle = _degenerate_triangle(local, distances)
+    if triangle is not None:
+        corners, sides = triangle
+        names = [particles[c] for c in corners]
+        raise ValueError(
+            f"{describe_particles(particles)}: the constrained distances {', '.join(f'{d:.6g}' for d in sides)} nm "
+            f"between particles {names} fit only a straight triangle, or none, so the three constraints are dependent "
+            f"and OpenMM's constraint solver returns NaN; remove the constraint between particles {names[0]} and "
+            f"{names[2]} and list the particles as one rigid group (AxisIntegrator(groups=...)) to keep them straight"
+        )
 
 
 def _cluster_body(
@@ -458,19 +594,11 @@ def _cluster_body(
 ) -> tuple[RigidBody, bool]:
     """The body of one cluster or group, and whether its constraints are independent at its shape."""
     particles = cluster.tolist()
-    triangle = _degenerate_triangle(local, distances)
-    if triangle is not None:
-        corners, sides = triangle
-        names = [particles[c] for c in corners]
-        raise ValueError(
-            f"particles {particles}: the constrained distances {', '.join(f'{d:.6g}' for d in sides)} nm between "
-            f"particles {names} fit only a straight triangle, or none, so the three constraints are dependent and "
-            f"OpenMM's constraint solver returns NaN; remove the constraint between particles {names[0]} and "
-            f"{names[2]} and list the particles as one rigid group (AxisIntegrator(groups=...)) to keep them straight"
-        )
+    who = describe_particles(particles)
+    _refuse_degenerate_triangle(particles, local, distances)
     if groups is None and len(particles) >= 3 and spanned_dimension(sites) <= 1:
         raise ValueError(
-            f"particles {particles} lie on a line and their {len(local)} constraints fix only bond lengths, not "
+            f"{who} lie on a line and their {len(local)} constraints fix only bond lengths, not "
             "bending, so they are not a rigid body; integrate the flexible chain with an OpenMM integrator, or "
             "list the particles as one rigid group (AxisIntegrator(groups=...)) to move them as a rigid rod"
         )
@@ -481,7 +609,7 @@ def _cluster_body(
             sites = constrained_shape(sites, local, distances)
         body = RigidBody.from_sites(masses, sites)
     except ValueError as error:
-        raise ValueError(f"particles {particles}: {error}") from None
+        raise ValueError(f"{who}: {error}") from None
     if not len(local):
         return body, True
     matrix = rigidity_matrix(sites, local)

@@ -159,8 +159,7 @@ def test_linear_co2_of_three_massive_sites_is_a_rod_only_as_a_group():
     builder = _Builder()
     molecules = [builder.co2_massive(center) for center in _grid(3)]
     positions = np.array(builder.positions)
-    with pytest.raises(ValueError, match=r"lie on a line .* list the particles as one rigid group"):
-        bodies_from_system(builder.system, positions)
+    assert bodies_from_system(builder.system, positions).n_flexible_constraints == 2 * 3  # bending free: RATTLE
     integrator = AxisIntegrator(1.0 * unit.femtoseconds, method="splitting", groups=molecules)
     context = builder.context(integrator)
     energies = _run(context, integrator, 40)

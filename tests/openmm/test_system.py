@@ -43,15 +43,17 @@ def test_scattered_clusters_free_particles_and_groups():
         bodies_from_system(system, positions, groups=[[0, 3], [3, 4]])
 
 
-def test_flexible_cluster_and_unsupported_particles_are_named():
+def test_flexible_cluster_is_point_bodies_with_its_constraints_and_unsupported_particles_are_named():
     system = openmm.System()
     for _ in range(3):
         system.addParticle(12.0)
     system.addConstraint(0, 1, 0.15)
     system.addConstraint(1, 2, 0.15)
     positions = np.array([[0, 0, 0], [0.15, 0, 0], [0.2, 0.14, 0]])
-    with pytest.raises(ValueError, match=r"particles \[0, 1, 2\]: .*not rigid under their 2 constraints"):
-        bodies_from_system(system, positions)
+    found = bodies_from_system(system, positions)  # two constraints on three sites: bending is free
+    assert [str(body.kind) for body in found.bodies] == ["point"] * 3
+    assert found.flexible_pairs.tolist() == [[0, 1], [1, 2]] and found.flexible_distances.tolist() == [0.15, 0.15]
+    assert found.molecules.tolist() == [0, 0, 0]
     system.setParticleMass(2, 0.0)
     with pytest.raises(ValueError, match=r"particles \[2\] have zero mass"):
         bodies_from_system(system, positions)
@@ -138,15 +140,14 @@ def test_constrained_straight_triangle_is_refused_before_any_solver(bend):
         integrator.step(1)
 
 
-def test_straight_chains_with_bond_constraints_are_refused_not_frozen():
+def test_straight_chains_with_bond_constraints_are_flexible_not_frozen():
     """Bonds alone leave a straight chain free to bend, as a VerletIntegrator shows; it is not a rigid body."""
     chain = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.2, 0.0, 0.0], [0.3, 0.0, 0.0]])
     system = _constrained_system([12.0] * 4, [(0, 1, 0.1), (1, 2, 0.1), (2, 3, 0.1)])
-    with pytest.raises(ValueError, match=r"^particles \[0, 1, 2, 3\] lie on a line .* not bending"):
-        bodies_from_system(system, chain)
+    found = bodies_from_system(system, chain)
+    assert found.n_flexible_constraints == 3 and all(body.n_sites == 1 for body in found.bodies)
     three = _constrained_system([16.0, 12.0, 16.0], [(0, 1, 0.1), (1, 2, 0.1)])
-    with pytest.raises(ValueError, match=r"^particles \[0, 1, 2\] lie on a line .* not bending"):
-        bodies_from_system(three, chain[:3])
+    assert bodies_from_system(three, chain[:3]).n_flexible_constraints == 2
     # Declared rigid, the same chain is a rigid rod with the constrained bond lengths.
     rod = bodies_from_system(three, chain[:3] + [[0, 0, 0], [0.01, 0, 0], [0, 0, 0]], groups=[[0, 1, 2]]).bodies[0]
     assert rod.kind == "linear"

@@ -3,7 +3,9 @@
 :data:`METHODS` maps a name to a factory: ``paper`` (RK5 start, then the seventh-order Gear or
 Adams predictor-corrector, :mod:`~omm_axes.core.schemes.predictor_corrector`), ``splitting`` (the
 symplectic scheme of :mod:`~omm_axes.core.splitting`; with the option ``thermostat`` its
-Langevin or stochastic-velocity-rescaling form of :mod:`~omm_axes.core.thermostats`), ``rk5`` and ``rk4``
+Langevin or stochastic-velocity-rescaling form of :mod:`~omm_axes.core.thermostats`; with the option
+``constraints`` (:class:`~omm_axes.core.constraints.BondConstraints` between point bodies) the flexible
+molecules by RATTLE in the same step, :mod:`~omm_axes.core.schemes.hybrid`), ``rk5`` and ``rk4``
 (:mod:`~omm_axes.core.schemes.runge_kutta`). Every scheme satisfies the :class:`Scheme` protocol
 (:mod:`~omm_axes.core.schemes.protocol`); the derivation of the predictor-correctors is in their
 module's docstring.
@@ -15,6 +17,7 @@ import inspect
 from typing import Any, Protocol
 
 from omm_axes.core.checkpoint import HistoryLayout
+from omm_axes.core.constraints import BondConstraints
 from omm_axes.core.schemes.predictor_corrector import (
     GEAR_SECOND_ORDER,
     AdamsPredictorCorrector,
@@ -27,6 +30,7 @@ from omm_axes.core.schemes.predictor_corrector import (
 )
 from omm_axes.core.schemes.protocol import Derivative, Scheme
 from omm_axes.core.schemes.runge_kutta import RK4, RK5, ButcherTableau, RungeKutta
+from omm_axes.core.schemes.hybrid import HybridSplittingScheme
 from omm_axes.core.schemes.splitting import SplittingScheme, SplittingSystem
 from omm_axes.core.schemes.thermostatted import ThermostattedSplittingScheme
 from omm_axes.core.thermostats import Thermostat
@@ -41,6 +45,7 @@ __all__ = [
     "ButcherTableau",
     "Derivative",
     "GearPredictorCorrector",
+    "HybridSplittingScheme",
     "MethodFactory",
     "PredictorCorrector",
     "RungeKutta",
@@ -136,25 +141,31 @@ class _SplittingMethod:
         timestep: float,
         system: SplittingSystem | None = None,
         thermostat: Thermostat | None = None,
+        constraints: BondConstraints | None = None,
         **options: Any,
     ) -> SplittingScheme:
         unknown = set(options) - {"start_timestep", "start_steps"}
         if unknown:
             raise TypeError(
-                f"the splitting scheme takes no options but a thermostat, got {', '.join(sorted(unknown))}"
+                f"the splitting scheme takes no options but a thermostat and constraints, got {', '.join(sorted(unknown))}"
             )
         if system is None:
             raise ValueError("the splitting scheme integrates a form's bodies: build it with system=<Lagrangian form>")
+        if constraints is not None and constraints.n_constraints:
+            return HybridSplittingScheme(timestep, system, constraints, thermostat)
         if thermostat is not None:
             return ThermostattedSplittingScheme(timestep, system, thermostat)
         return SplittingScheme(timestep, system)
 
     def history_layout(self, timestep: float, **options: Any) -> HistoryLayout:
-        unknown = set(options) - {"start_timestep", "start_steps", "system", "thermostat"}
+        unknown = set(options) - {"start_timestep", "start_steps", "system", "thermostat", "constraints"}
         if unknown:
             raise TypeError(
-                f"the splitting scheme takes no options but a thermostat, got {', '.join(sorted(unknown))}"
+                f"the splitting scheme takes no options but a thermostat and constraints, got {', '.join(sorted(unknown))}"
             )
+        constraints = options.get("constraints")
+        if constraints is not None and not isinstance(constraints, BondConstraints):
+            raise TypeError(f"constraints must be a BondConstraints, got {constraints!r}")
         thermostat = options.get("thermostat")
         if thermostat is not None and not callable(getattr(thermostat, "apply", None)):
             raise TypeError(f"thermostat must have an apply(...) method like LangevinThermostat, got {thermostat!r}")
