@@ -80,7 +80,7 @@ DENSE_BLOCK_SIZE = 24
 
 
 class ConstraintError(FloatingPointError):
-    """The position projection did not converge (the step moved the particles too far, or the constraints are dependent)."""
+    """The position projection did not converge: the step went too far, or the constraints are dependent."""
 
 
 @dataclass
@@ -116,7 +116,9 @@ class BondConstraints:
         rows = np.repeat(np.arange(n_c), 2)
         incidence = csr_matrix((np.tile([1.0, -1.0], n_c), (rows, self.pairs.ravel())), shape=(n_c, n_p))
         # K = C M^-1 C^T: sparse, a block per molecule; only its pattern and values are needed.
-        coupling = (incidence @ csr_matrix((1.0 / self.masses, (np.arange(n_p), np.arange(n_p)))) @ incidence.T).tocoo()
+        coupling = (
+            incidence @ csr_matrix((1.0 / self.masses, (np.arange(n_p), np.arange(n_p)))) @ incidence.T
+        ).tocoo()
         self._rows, self._cols, self._weights = coupling.row, coupling.col, coupling.data
         self._shape = (n_c, n_c)
         # The matrices of (5) and (6) are block-diagonal, a block per molecule: small blocks are solved
@@ -175,7 +177,9 @@ class BondConstraints:
         try:
             return splu(csc_matrix((data, (self._rows, self._cols)), shape=self._shape)).solve(rhs)
         except RuntimeError as error:
-            raise ConstraintError(f"the constraint matrix is singular ({error}): the constraints are dependent") from None
+            raise ConstraintError(
+                f"the constraint matrix is singular ({error}): the constraints are dependent"
+            ) from None
 
     def _apply(self, vectors: NDArray, multipliers: NDArray, n_particles: int) -> NDArray[np.float64]:
         """C^T (vectors . multipliers) per particle, shape (n_particles, 3): +row on i, -row on j."""

@@ -94,8 +94,8 @@ def scaled_centers(
     if molecules is None:
         return scale * centers
     total = np.bincount(molecules, weights=masses)
-    molecule_centers = np.stack([np.bincount(molecules, weights=masses * centers[:, d]) for d in range(3)], axis=1)
-    molecule_centers /= np.where(total > 0, total, 1.0)[:, None]
+    moments = np.stack([np.bincount(molecules, weights=masses * centers[:, d]) for d in range(3)], axis=1)
+    molecule_centers = moments / np.where(total > 0, total, 1.0)[:, None]
     return centers + (scale - 1.0) * molecule_centers[molecules]
 
 

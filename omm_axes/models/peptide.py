@@ -150,6 +150,7 @@ def build_alanine_dipeptide(
     barostat: bool = False,
     cm_motion_remover: bool = False,
     minimize: bool = True,
+    max_iterations: int = 1000,
     platform: str = "CPU",
 ) -> PeptideSystem:
     """ACE-ALA-NME in ``solvent`` with amber14: a System as an ordinary OpenMM script builds it.
@@ -170,7 +171,8 @@ def build_alanine_dipeptide(
     barostat, cm_motion_remover : bool
         Add a MonteCarloBarostat (1 bar, 300 K) / keep the CMMotionRemover ``createSystem`` adds.
     minimize : bool
-        Minimize the energy with OpenMM's minimizer (constraints held) on ``platform``.
+        Minimize the energy with OpenMM's minimizer (constraints held) on ``platform``, at most
+        ``max_iterations`` iterations (addSolvent's box has only mild contacts).
 
     Returns
     -------
@@ -194,7 +196,11 @@ def build_alanine_dipeptide(
         modeller.addSolvent(forcefield, model=solvent, numAdded=int(n_waters or 650), boxShape="cube")
         topology, positions = modeller.topology, modeller.positions
         system = forcefield.createSystem(
-            topology, nonbondedMethod=app.PME, nonbondedCutoff=cutoff * unit.nanometer, ewaldErrorTolerance=5e-4, **options
+            topology,
+            nonbondedMethod=app.PME,
+            nonbondedCutoff=cutoff * unit.nanometer,
+            ewaldErrorTolerance=5e-4,
+            **options,
         )
     elif solvent in ("vacuum", "obc2"):
         files = ["amber14-all.xml"] + (["implicit/obc2.xml"] if solvent == "obc2" else [])
@@ -207,12 +213,10 @@ def build_alanine_dipeptide(
         system.addForce(openmm.MonteCarloBarostat(1.0 * unit.bar, 300.0 * unit.kelvin, 25))
     xyz = np.array(positions.value_in_unit(unit.nanometer))
     if minimize:
-        context = openmm.Context(
-            system, openmm.VerletIntegrator(0.001), openmm.Platform.getPlatformByName(platform)
-        )
+        context = openmm.Context(system, openmm.VerletIntegrator(0.001), openmm.Platform.getPlatformByName(platform))
         context.setPositions(xyz)
         context.applyConstraints(1e-10)
-        openmm.LocalEnergyMinimizer.minimize(context, 10.0, 2000)
+        openmm.LocalEnergyMinimizer.minimize(context, 10.0, int(max_iterations))
         context.computeVirtualSites()
         xyz = context.getState(getPositions=True).getPositions(asNumpy=True).value_in_unit(unit.nanometer)
         del context

@@ -31,8 +31,8 @@ and the scheme's history, and only the integrator knows those.
   OpenMM. The volume scale s starts at 0.01 V and adapts as OpenMM's: after every 10 attempts,
   below 25 % accepted it is divided by 1.1, above 75 % multiplied by 1.1 (at most 0.3 V), and
   the counts restart. A flexible molecule (a constraint cluster held by RATTLE) is scaled
-  whole, by its centre of mass, and counts once in N. After an accepted move the splitting scheme recomputes its forces at the
-  new positions (one force evaluation), a Runge-Kutta scheme needs nothing, and the paper's
+  whole, by its centre of mass, and counts once in N. After an accepted move the splitting
+  scheme recomputes its forces at the new positions (one force evaluation), a Runge-Kutta scheme needs nothing, and the paper's
   predictor-corrector starts again with its Runge-Kutta start (its Nordsieck vector holds the
   derivatives of a trajectory that the move has ended; no transformation of it is exact). The
   restart is correct but costs the start's evaluations (``start_substeps`` x 6 x
@@ -271,7 +271,9 @@ class MonteCarloVolumeMove:
         initial_energy, _ = dynamics.forces.compute(dynamics.site_positions())
         length_scale = (new_volume / volume) ** (1.0 / 3.0)
         state = dynamics.state
-        trial_sites = dynamics.bodies.site_positions(scaled_centers(state.centers, dynamics.bodies.masses, dynamics.molecules, length_scale), state.axes)
+        trial_sites = dynamics.bodies.site_positions(
+            scaled_centers(state.centers, dynamics.bodies.masses, dynamics.molecules, length_scale), state.axes
+        )
         context.setPeriodicBoxVectors(*(length_scale * box))
         try:
             final_energy, _ = dynamics.forces.compute(trial_sites)

@@ -112,7 +112,8 @@ def hybrid_settings(
             options = {} if wanted == "splitting" else options
     elif flexible and method != "splitting":
         raise ValueError(
-            f"method={method!r} moves rigid bodies and free particles only, and {describe_particles(found.flexible_particles)} "
+            f"method={method!r} moves rigid bodies and free particles only, and "
+            f"{describe_particles(found.flexible_particles)} "
             f"are held by {found.n_flexible_constraints} constraints that do not make them rigid: use "
             "method='splitting' (or leave method unset), which holds them by RATTLE"
         )

@@ -215,14 +215,19 @@ def test_generic_rigid_molecules_from_a_hand_built_system(method):
     assert integrator.diagnostics()["max_constraint_deviation"] <= 1e-14
 
 
-def test_non_rigid_cluster_is_named():
+def test_non_rigid_cluster_moves_by_rattle_and_the_paper_scheme_is_refused_naming_splitting():
     system, positions = _hand_built_system()
     system.removeConstraint(0)  # the tetrahedron loses one edge: a flexible cluster
-    integrator = omm_axes.AxisIntegrator(1.0 * unit.femtoseconds)
+    integrator = omm_axes.AxisIntegrator(1.0 * unit.femtoseconds)  # method left unset: the splitting scheme
     context = openmm.Context(system, integrator, REFERENCE)
     context.setPositions(positions)
-    with pytest.raises(ValueError, match=r"particles \[0, 1, 2, 3\]: .*not rigid"):
-        integrator.step(1)
+    integrator.step(5)
+    assert integrator.dynamics.method == "splitting"
+    paper = omm_axes.AxisIntegrator(1.0 * unit.femtoseconds, method="paper")
+    context = openmm.Context(system, paper, REFERENCE)
+    context.setPositions(positions)
+    with pytest.raises(ValueError, match=r"^method='paper' .*particles \[0, 1, 2, 3\] .* use method='splitting'"):
+        paper.prepare()
 
 
 def test_stepping_from_openmm_itself_is_refused(propane):

@@ -18,6 +18,7 @@ from typing import Any, Protocol
 
 from omm_axes.core.checkpoint import HistoryLayout
 from omm_axes.core.constraints import BondConstraints
+from omm_axes.core.schemes.hybrid import HybridSplittingScheme
 from omm_axes.core.schemes.predictor_corrector import (
     GEAR_SECOND_ORDER,
     AdamsPredictorCorrector,
@@ -30,7 +31,6 @@ from omm_axes.core.schemes.predictor_corrector import (
 )
 from omm_axes.core.schemes.protocol import Derivative, Scheme
 from omm_axes.core.schemes.runge_kutta import RK4, RK5, ButcherTableau, RungeKutta
-from omm_axes.core.schemes.hybrid import HybridSplittingScheme
 from omm_axes.core.schemes.splitting import SplittingScheme, SplittingSystem
 from omm_axes.core.schemes.thermostatted import ThermostattedSplittingScheme
 from omm_axes.core.thermostats import Thermostat
@@ -147,7 +147,8 @@ class _SplittingMethod:
         unknown = set(options) - {"start_timestep", "start_steps"}
         if unknown:
             raise TypeError(
-                f"the splitting scheme takes no options but a thermostat and constraints, got {', '.join(sorted(unknown))}"
+                "the splitting scheme takes no options but a thermostat and constraints, "
+                f"got {', '.join(sorted(unknown))}"
             )
         if system is None:
             raise ValueError("the splitting scheme integrates a form's bodies: build it with system=<Lagrangian form>")
@@ -161,7 +162,8 @@ class _SplittingMethod:
         unknown = set(options) - {"start_timestep", "start_steps", "system", "thermostat", "constraints"}
         if unknown:
             raise TypeError(
-                f"the splitting scheme takes no options but a thermostat and constraints, got {', '.join(sorted(unknown))}"
+                "the splitting scheme takes no options but a thermostat and constraints, "
+                f"got {', '.join(sorted(unknown))}"
             )
         constraints = options.get("constraints")
         if constraints is not None and not isinstance(constraints, BondConstraints):

@@ -83,7 +83,7 @@ class HybridSplittingScheme(SplittingScheme):
         self._step_number = int(step_number)
 
     def _shake(self, old: NDArray, new: NDArray, momenta: NDArray, duration: float) -> None:
-        """S: the flexible particles' positions along the pre-drift bonds, the momenta absorbing the move (in place)."""
+        """S: the flexible particles' positions along the pre-drift bonds, the momenta taking up the move."""
         index = self.particles
         if not index.size:
             return
