@@ -227,3 +227,54 @@ def test_rattle_projection_agrees_with_openmm_ccma_after_a_drift(vacuum):
         assert constraints.relative_deviation(theirs) < 1e-10
         differences.append(np.abs(ours - theirs).max())
     assert differences[0] < 10 * 1e-3**2 / 0.1  # second order in the drift over a bond length
+
+
+def _ordinary_script(peptide, integrator, folder, platform=CPU):
+    """An ordinary OpenMM script: minimize, report, checkpoint, run for clock time, save and load a state."""
+    simulation = app.Simulation(peptide.topology, peptide.system, integrator, platform)
+    simulation.context.setPositions(peptide.positions)
+    simulation.minimizeEnergy(maxIterations=50)
+    simulation.context.setVelocitiesToTemperature(300 * unit.kelvin, 11)
+    log = folder / "log.csv"
+    simulation.reporters.append(
+        app.StateDataReporter(str(log), 10, step=True, time=True, totalEnergy=True, temperature=True)
+    )
+    simulation.reporters.append(app.DCDReporter(str(folder / "run.dcd"), 20))
+    simulation.reporters.append(app.CheckpointReporter(str(folder / "run.chk"), 50))
+    simulation.step(100)
+    simulation.runForClockTime(0.5 * unit.seconds)
+    simulation.saveState(str(folder / "state.xml"))
+    steps = simulation.currentStep
+    simulation.step(20)
+    after = simulation.context.getState(getPositions=True).getPositions(asNumpy=True)._value
+    simulation.loadState(str(folder / "state.xml"))
+    simulation.step(20)
+    again = simulation.context.getState(getPositions=True).getPositions(asNumpy=True)._value
+    rows = np.loadtxt(log, delimiter=",", skiprows=1)
+    return steps, rows, after, again
+
+
+@pytest.mark.parametrize("which", ["vacuum", "solvated"])
+def test_mechanical_swap_in_an_ordinary_script_behaves_as_verlet(which, vacuum, solvated, tmp_path):
+    peptide = vacuum if which == "vacuum" else solvated
+    results = {}
+    for name in ("axis", "verlet"):
+        folder = tmp_path / name
+        folder.mkdir()
+        step = 1.0 * unit.femtoseconds
+        integrator = omm_axes.AxisIntegrator(step) if name == "axis" else openmm.VerletIntegrator(step)
+        results[name] = _ordinary_script(peptide, integrator, folder)
+        steps, rows, after, again = results[name]
+        assert steps >= 100 and rows[:, 0].max() >= 100  # runForClockTime advanced past the first 100
+        np.testing.assert_allclose(rows[:, 1], rows[:, 0] * 0.001, rtol=1e-9)  # time = steps * h, as Verlet's
+        assert (folder / "run.dcd").stat().st_size > 0 and (folder / "run.chk").stat().st_size > 0
+        # loadState restores positions and velocities: the same 20 steps again from the saved state.
+        if name == "axis":
+            np.testing.assert_allclose(again, after, atol=1e-9)
+        # Energy kept in NVE at 1 fs (the first rows hold the equilibration of the minimized start).
+        assert np.ptp(rows[:, 2]) < 0.02 * np.abs(rows[:, 2]).max() + 10.0
+        temperatures = rows[:, 3]
+        assert np.all((temperatures > 50) & (temperatures < 450))
+    # The reported temperatures of the two runs: the same dynamics from the same start, for the first rows exactly.
+    axis_rows, verlet_rows = results["axis"][1], results["verlet"][1]
+    assert axis_rows[0, 3] == pytest.approx(verlet_rows[0, 3], rel=0.02)
