@@ -14,7 +14,17 @@ from pathlib import Path
 
 from omm_axes.app.cli import make_output_folder
 
-__all__ = ["compare", "npt", "paper", "stability", "thermostats", "validate", "validate_tip4pew", "validate_water"]
+__all__ = [
+    "compare",
+    "npt",
+    "paper",
+    "stability",
+    "thermostats",
+    "validate",
+    "validate_peptide",
+    "validate_tip4pew",
+    "validate_water",
+]
 
 
 def paper(commands) -> None:
@@ -141,6 +151,17 @@ def validate_tip4pew(commands) -> None:
             ("molecules", "nve_ps", "ladder_ps", "npt_ps", "equilibration_ps", "nve_timesteps_fs"),
         )
     )
+
+
+def validate_peptide(commands) -> None:
+    from omm_axes_validation import peptide as part
+
+    parser = commands.add_parser(
+        "validate-peptide",
+        help="alanine dipeptide (amber14, HBonds): RATTLE beside rigid water, NVE and NVT against OpenMM",
+    )
+    part.add_arguments(parser, output=Path("."))  # --quick, --output
+    parser.set_defaults(handler=partial(_run_part, "peptide", ()))
 
 
 def _part(

@@ -97,12 +97,17 @@ class BondConstraints:
         Masses (dalton) of the particles the indices refer to (all particles given to the methods).
     tolerance : float
         Relative tolerance of the distances, OpenMM's constraint tolerance.
+    reference : {"rattle", "current"}
+        Which bonds the position projection moves along: those before the drift (RATTLE, (2)), or
+        those of the drifted positions themselves, as ``Context.applyConstraints`` projects a state
+        (kept to measure what that costs; not symplectic).
     """
 
     pairs: NDArray[np.int64]
     distances: NDArray[np.float64]
     masses: NDArray[np.float64]
     tolerance: float = 1e-10
+    reference: str = "rattle"
 
     def __post_init__(self) -> None:
         self.pairs = np.asarray(self.pairs, dtype=np.int64).reshape(-1, 2)
@@ -110,6 +115,8 @@ class BondConstraints:
         self.masses = np.asarray(self.masses, dtype=float).reshape(-1)
         if len(self.pairs) != len(self.distances):
             raise ValueError(f"{len(self.pairs)} constrained pairs but {len(self.distances)} distances")
+        if self.reference not in ("rattle", "current"):
+            raise ValueError(f"reference must be 'rattle' or 'current', got {self.reference!r}")
         if not (self.tolerance > 0):
             raise ValueError(f"the constraint tolerance must be positive, got {self.tolerance}")
         n_c, n_p = len(self.pairs), len(self.masses)
@@ -209,7 +216,7 @@ class BondConstraints:
         """
         if not self.n_constraints:
             return positions.copy()
-        old_bonds = self.bonds(old_positions)
+        old_bonds = self.bonds(old_positions if self.reference == "rattle" else positions)
         inverse_masses = (1.0 / self.masses)[:, None]
         squares = self.distances**2
         limit = 2.0 * self.tolerance * squares
@@ -261,4 +268,4 @@ class BondConstraints:
         pairs = local[self.pairs]
         if np.any(pairs < 0):
             raise ValueError("a constrained particle is missing from the subset")
-        return BondConstraints(pairs, self.distances, self.masses[particles], self.tolerance)
+        return BondConstraints(pairs, self.distances, self.masses[particles], self.tolerance, self.reference)

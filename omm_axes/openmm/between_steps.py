@@ -32,9 +32,10 @@ and the scheme's history, and only the integrator knows those.
   below 25 % accepted it is divided by 1.1, above 75 % multiplied by 1.1 (at most 0.3 V), and
   the counts restart. A flexible molecule (a constraint cluster held by RATTLE) is scaled
   whole, by its centre of mass, and counts once in N. After an accepted move the splitting
-  scheme recomputes its forces at the new positions (one force evaluation), a Runge-Kutta scheme needs nothing, and the paper's
-  predictor-corrector starts again with its Runge-Kutta start (its Nordsieck vector holds the
-  derivatives of a trajectory that the move has ended; no transformation of it is exact). The
+  scheme recomputes its forces at the new positions (one force evaluation), a Runge-Kutta
+  scheme needs nothing, and the paper's predictor-corrector starts again with its Runge-Kutta
+  start (its Nordsieck vector holds the derivatives of a trajectory that the move has ended; no
+  transformation of it is exact). The
   restart is correct but costs the start's evaluations (``start_substeps`` x 6 x
   ``start_intervals`` and one to switch over: with the defaults 47 more than the 2 steps it
   spans) per accepted move: use ``method="splitting"`` for NPT.

@@ -19,6 +19,9 @@ The rule for the scheme, applied when the integrator takes up its Context:
 * ``method="paper"``, ``"rk4"`` or ``"rk5"`` on a System with flexible constraint clusters:
   refused (these schemes hold no constraints), naming ``method="splitting"``; on bonded free
   particles they run as asked.
+* ``method_options={"constraint_reference": "current"}`` projects the flexible particles'
+  positions along their drifted bonds, as ``Context.applyConstraints`` would, instead of RATTLE's
+  pre-drift bonds: a measurement of what that costs (validation), not for production.
 * An ``AndersenThermostat`` with flexible constraint clusters is refused (its per-particle
   redraw is not tangent to the constraints): use ``AxisLangevinIntegrator``.
 """

@@ -13,6 +13,7 @@ module's docstring.
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 from typing import Any, Protocol
 
@@ -142,6 +143,7 @@ class _SplittingMethod:
         system: SplittingSystem | None = None,
         thermostat: Thermostat | None = None,
         constraints: BondConstraints | None = None,
+        constraint_reference: str | None = None,
         **options: Any,
     ) -> SplittingScheme:
         unknown = set(options) - {"start_timestep", "start_steps"}
@@ -153,13 +155,22 @@ class _SplittingMethod:
         if system is None:
             raise ValueError("the splitting scheme integrates a form's bodies: build it with system=<Lagrangian form>")
         if constraints is not None and constraints.n_constraints:
+            if constraint_reference is not None:  # RATTLE's bonds or the drifted ones (a measurement)
+                constraints = dataclasses.replace(constraints, reference=constraint_reference)
             return HybridSplittingScheme(timestep, system, constraints, thermostat)
         if thermostat is not None:
             return ThermostattedSplittingScheme(timestep, system, thermostat)
         return SplittingScheme(timestep, system)
 
     def history_layout(self, timestep: float, **options: Any) -> HistoryLayout:
-        unknown = set(options) - {"start_timestep", "start_steps", "system", "thermostat", "constraints"}
+        unknown = set(options) - {
+            "start_timestep",
+            "start_steps",
+            "system",
+            "thermostat",
+            "constraints",
+            "constraint_reference",
+        }
         if unknown:
             raise TypeError(
                 "the splitting scheme takes no options but a thermostat and constraints, "

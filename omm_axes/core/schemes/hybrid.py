@@ -73,7 +73,9 @@ class HybridSplittingScheme(SplittingScheme):
         self.particles = np.unique(constraints.pairs)
         if self.particles.size and np.any(system.bodies.n_axes[self.particles] != 0):
             raise ValueError("constrained flexible particles must be point bodies")
-        full = BondConstraints(constraints.pairs, constraints.distances, masses, constraints.tolerance)
+        full = BondConstraints(
+            constraints.pairs, constraints.distances, masses, constraints.tolerance, constraints.reference
+        )
         self.constraints = full.subset(self.particles)
         self.thermostat = thermostat
         self._step_number: int | None = None
