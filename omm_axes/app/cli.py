@@ -166,6 +166,14 @@ def _parser() -> argparse.ArgumentParser:
     _add_ensemble_options(water)
     water.add_argument("--output", type=Path, help="write the run's files here, as omm-axes run --output does")
     water.set_defaults(handler=_water)
+    peptide = commands.add_parser(
+        "peptide", help="write alanine dipeptide (amber14, HBonds) as system.xml, state.xml, peptide.pdb for run"
+    )
+    peptide.add_argument("--solvent", default="tip3p", choices=["tip3p", "tip4pew"], help="water model (tip3p)")
+    peptide.add_argument("--waters", type=_positive_int, default=650, help="waters added (default 650)")
+    peptide.add_argument("--hydrogen-mass", type=float, help="hydrogen mass repartitioning, dalton (e.g. 4)")
+    peptide.add_argument("--output", type=Path, default=Path("."), help="folder for the three files")
+    peptide.set_defaults(handler=_peptide)
     bench = commands.add_parser("bench", help="steps/s of this integrator beside OpenMM's, interleaved, in one run")
     bench.add_argument("--molecules", type=_positive_int, nargs="+", default=[16, 250, 2000, 8192])
     bench.add_argument(
@@ -198,6 +206,15 @@ def make_output_folder(folder: Path) -> None:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise ValueError(f"cannot create output folder {folder}: {error.strerror or error}") from None
+
+
+def _peptide(args: argparse.Namespace) -> int:
+    from omm_axes.models.peptide import write_peptide_files
+
+    make_output_folder(args.output)
+    written = write_peptide_files(args.output, args.solvent, n_waters=args.waters, hydrogen_mass=args.hydrogen_mass)
+    print(f"wrote {', '.join(str(path) for path in written)}; run it with omm-axes run --system --state --pdb")
+    return 0
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -281,6 +298,10 @@ def _run(args: argparse.Namespace) -> int:
         result = resume_propane(args.resume, progress=_progress_printer(sys.stderr), notify=_notice)
         return _report(result, result.folder)
     integrator = args.integrator or ("paper" if args.ensemble == "nve" else "splitting")
+    if args.integrator is None and args.ensemble == "nve" and args.system is not None and args.state is not None:
+        from omm_axes.app.user_system import default_method  # splitting where the System has flexible parts
+
+        integrator = default_method(args.system, args.state)
     if integrator == "verlet" and (args.form is not None or args.no_correction):
         given = [("--form", args.form is not None), ("--no-correction", args.no_correction)]
         flags = [flag for flag, used in given if used]

@@ -156,6 +156,11 @@ class RunModel:
         keep them by constraints.
     constraint_solver : str
         What OpenMM's integrators use for the model's constraints (for the summary).
+    molecule_sizes : list of int, optional
+        Sites of each molecule in particle order, for the trajectory's wrapping, where molecules are
+        not the bodies (a flexible molecule is several point bodies); None: one molecule per body.
+    flexible_constraints : int
+        Constraints of the flexible molecules (held by RATTLE; each removes a degree of freedom).
     """
 
     bodies: list[RigidBody]
@@ -167,6 +172,8 @@ class RunModel:
     numpy_forces: Callable[[], ForceBackend] | None = None
     angle_error: Callable[[NDArray], float] | None = None
     constraint_solver: str = "OpenMM's constraint solver"
+    molecule_sizes: list[int] | None = None
+    flexible_constraints: int = 0
 
 
 class RunEngine(Protocol):
@@ -481,7 +488,7 @@ class AxisIntegratorEngine(_SimulationEngine):
         )
         integrator.prepare()
         self.integrator = integrator
-        self.dof = degrees_of_freedom(integrator.dynamics.bodies, system)
+        self.dof = integrator.degrees_of_freedom  # the bodies', the flexible constraints', the CMMotionRemover's
         self.precision = platform_precision(self.simulation.context)
         self.step_count = 0
         self.time = 0.0
@@ -566,7 +573,7 @@ class VerletEngine(_SimulationEngine):
         constraints = [system.getConstraintParameters(i) for i in range(system.getNumConstraints())]
         self._pairs = np.array([(i, j) for i, j, _ in constraints], dtype=int).reshape(-1, 2)
         self._lengths = np.array([d._value if hasattr(d, "_value") else d for _, _, d in constraints])
-        self.dof = degrees_of_freedom(self.bodies, system)
+        self.dof = degrees_of_freedom(self.bodies, system) - model.flexible_constraints
         self.precision = platform_precision(context)
         self.step_count = 0
         self.time = 0.0

@@ -629,7 +629,7 @@ def _run(
                 engine.timestep,
                 settings.report_interval,
                 np.concatenate([body.masses for body in model.bodies]),
-                [body.n_sites for body in model.bodies],
+                model.molecule_sizes or [body.n_sites for body in model.bodies],
                 box.box,
                 keep=None if checkpoint is None else (run_state["frames"], run_state["dcd_bytes"]),
             )

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from omm_axes.app.engines import RunModel
 from omm_axes.openmm.system import SystemBodies, bodies_from_system
 
-__all__ = ["SystemBox", "load_system_box", "water_system_box"]
+__all__ = ["SystemBox", "default_method", "load_system_box", "water_system_box"]
 
 
 @dataclass
@@ -85,7 +85,48 @@ class SystemBox:
             numpy_forces=None,
             angle_error=None,
             constraint_solver="OpenMM's (SETTLE for water, CCMA otherwise)",
+            molecule_sizes=self.molecule_sizes,
+            flexible_constraints=self.found.n_flexible_constraints,
         )
+
+    @property
+    def molecule_sizes(self) -> list[int] | None:
+        """Particles per bonded molecule (bonds and constraints joined), for the trajectory's wrapping.
+
+        None where the System has no flexible molecules (the bodies are the molecules) or where a
+        bonded molecule's particles are not consecutive.
+        """
+        if self.found.molecules is None:
+            return None
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        import openmm
+
+        system = self.system
+        pairs = [system.getConstraintParameters(k)[:2] for k in range(system.getNumConstraints())]
+        for force in system.getForces():
+            if isinstance(force, openmm.HarmonicBondForce):
+                pairs.extend(force.getBondParameters(k)[:2] for k in range(force.getNumBonds()))
+        for index in range(system.getNumParticles()):  # a virtual site belongs to its first parent's molecule
+            if system.isVirtualSite(index):
+                pairs.append((index, system.getVirtualSite(index).getParticle(0)))
+        n = system.getNumParticles()
+        edges = np.array(pairs, dtype=np.int64).reshape(-1, 2)
+        graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+        labels = connected_components(graph, directed=False)[1]
+        starts = np.flatnonzero(np.r_[True, labels[1:] != labels[:-1]])
+        if len(starts) != labels.max() + 1:
+            return None
+        return np.diff(np.r_[starts, n]).astype(int).tolist()
+
+    @property
+    def default_method(self) -> str:
+        """The scheme ``AxisIntegrator`` chooses when its method is left unset (:mod:`omm_axes.openmm.hybrid`)."""
+        from omm_axes.openmm.hybrid import bonded_point_particles
+
+        flexible = self.found.n_flexible_constraints or bonded_point_particles(self.system, self.found).size
+        return "splitting" if flexible else "paper"
 
 
 def _system_topology_positions(box: SystemBox) -> tuple[Any, Any, NDArray[np.float64]]:
@@ -217,6 +258,11 @@ def load_system_box(
     if box.topology is None:
         box.topology = _generic_topology(system, box.found)
     return box
+
+
+def default_method(system_path: str | Path, state_path: str | Path) -> str:
+    """The scheme of an NVE run of this System when none is asked for: AxisIntegrator's default for it."""
+    return load_system_box(system_path, state_path).default_method
 
 
 def _deserialize(path: str | Path, kind: type, flag: str) -> Any:

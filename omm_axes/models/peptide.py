@@ -28,6 +28,7 @@ __all__ = [
     "build_alanine_dipeptide",
     "dihedral_indices",
     "generate_coordinates",
+    "write_peptide_files",
 ]
 
 #: The shipped coordinates of ACE-ALA-NME (22 atoms).
@@ -223,6 +224,29 @@ def build_alanine_dipeptide(
     solute = np.array([atom.index for atom in topology.atoms() if atom.residue.name != "HOH"], dtype=np.int64)
     phi, psi = dihedral_indices(topology)
     return PeptideSystem(topology, system, np.asarray(xyz, dtype=float), solute, phi, psi)
+
+
+def write_peptide_files(folder: Any, solvent: str = "tip3p", **options: Any) -> list[Any]:
+    """Build the peptide (:func:`build_alanine_dipeptide` with ``options``) and write system.xml, state.xml
+    (positions and box) and peptide.pdb into ``folder``, the files of ``omm-axes run --system --state --pdb``."""
+    from pathlib import Path
+
+    import openmm
+    import openmm.app as app
+    import openmm.unit as unit
+
+    peptide = build_alanine_dipeptide(solvent, **options)
+    folder = Path(folder)
+    paths = [folder / "system.xml", folder / "state.xml", folder / "peptide.pdb"]
+    paths[0].write_text(openmm.XmlSerializer.serialize(peptide.system))
+    context = openmm.Context(
+        peptide.system, openmm.VerletIntegrator(0.001), openmm.Platform.getPlatformByName("Reference")
+    )
+    context.setPositions(peptide.positions)
+    paths[1].write_text(openmm.XmlSerializer.serialize(context.getState(getPositions=True)))
+    with open(paths[2], "w") as handle:
+        app.PDBFile.writeFile(peptide.topology, peptide.positions * unit.nanometer, handle)
+    return paths
 
 
 if __name__ == "__main__":
