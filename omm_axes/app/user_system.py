@@ -98,10 +98,9 @@ class SystemBox:
         """
         if self.found.molecules is None:
             return None
+        import openmm
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import connected_components
-
-        import openmm
 
         system = self.system
         pairs = [system.getConstraintParameters(k)[:2] for k in range(system.getNumConstraints())]
