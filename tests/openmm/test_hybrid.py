@@ -278,3 +278,48 @@ def test_mechanical_swap_in_an_ordinary_script_behaves_as_verlet(which, vacuum, 
     # The reported temperatures of the two runs: the same dynamics from the same start, for the first rows exactly.
     axis_rows, verlet_rows = results["axis"][1], results["verlet"][1]
     assert axis_rows[0, 3] == pytest.approx(verlet_rows[0, 3], rel=0.02)
+
+
+def test_checkpoint_of_a_flexible_system_continues_bit_identically(vacuum):
+    integrator = omm_axes.AxisLangevinIntegrator(300 * unit.kelvin, 1 / unit.picosecond, 2 * unit.femtoseconds, seed=9)
+    context = _context(vacuum, integrator, REFERENCE)
+    integrator.step(10)
+    checkpoint = context.createCheckpoint()
+    integrator.step(10)
+    first = context.getState(getPositions=True, getVelocities=True)
+    context.loadCheckpoint(checkpoint)
+    integrator.step(10)
+    second = context.getState(getPositions=True, getVelocities=True)
+    np.testing.assert_array_equal(first.getPositions(asNumpy=True)._value, second.getPositions(asNumpy=True)._value)
+    np.testing.assert_array_equal(first.getVelocities(asNumpy=True)._value, second.getVelocities(asNumpy=True)._value)
+
+
+def test_rigid_triangle_inside_a_flexible_molecule_is_held_by_rattle():
+    """HAngles-like: a constrained H-C-H triangle joined by a constraint and a bond to more atoms; not a rigid body."""
+    system = openmm.System()
+    positions = np.array([[0, 0, 0], [0.109, 0, 0], [-0.036, 0.103, 0], [-0.05, -0.05, 0.14], [-0.1, -0.1, 0.27]])
+    for mass in (12.0, 1.0, 1.0, 14.0, 12.0):
+        system.addParticle(mass)
+    distance = lambda i, j: float(np.linalg.norm(positions[i] - positions[j]))  # noqa: E731
+    for i, j in ((0, 1), (0, 2), (1, 2), (0, 3)):
+        system.addConstraint(i, j, distance(i, j))
+    bonds = openmm.HarmonicBondForce()
+    bonds.addBond(3, 4, 0.14, 2e5)
+    bonds.addBond(1, 3, 0.2, 3e3)
+    system.addForce(bonds)
+    angles = openmm.HarmonicAngleForce()
+    angles.addAngle(0, 3, 4, 1.9, 400.0)
+    angles.addAngle(2, 0, 3, 1.9, 300.0)
+    system.addForce(angles)
+    found = bodies_from_system(system, positions)
+    assert found.n_flexible_constraints == 4  # the triangle's three and its link: 4 < 3 * 4 - 6
+    ranges = {}
+    for name in ("axis", "verlet"):
+        integrator = omm_axes.AxisIntegrator(0.0005) if name == "axis" else openmm.VerletIntegrator(0.0005)
+        integrator.setConstraintTolerance(1e-10)
+        context = openmm.Context(system, integrator, REFERENCE)
+        context.setPositions(positions)
+        context.setVelocitiesToTemperature(300.0 * unit.kelvin, 3)
+        ranges[name] = np.ptp(_energies(context, integrator, 1000))
+        assert _constraint_deviation(context) < 1e-9
+    assert ranges["axis"] == pytest.approx(ranges["verlet"], rel=0.3)
