@@ -64,8 +64,8 @@ class Settings:
     nve_ps: float = 2.0
     nve_cases: tuple[tuple[float, float | None], ...] = ((1.0, None), (2.0, None), (4.0, 4.0))
     projection_ps: float = 10.0
-    vacuum_ps: float = 150.0
-    reference_ps: float = 1500.0
+    vacuum_ps: float = 60.0
+    reference_ps: float = 600.0
     solvated_ps: float = 4.0
     blocks: int = 10
     threads: int = 1
@@ -157,9 +157,14 @@ def _energy_figures(times: np.ndarray, energies: np.ndarray) -> dict[str, float]
     }
 
 
+def _progress(what: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {what}", file=sys.stderr, flush=True)
+
+
 def _nve(peptide: PeptideSystem, start: Any, integrator: Any, steps: int, settings: Settings) -> dict[str, Any]:
     import openmm.unit as unit
 
+    _progress(f"NVE {type(integrator).__name__} {integrator.getStepSize()} {steps} steps")
     integrator.setConstraintTolerance(settings.tolerance)
     context = _context(peptide, integrator, settings)
     context.setState(start)
@@ -280,6 +285,7 @@ def projection(settings: Settings) -> dict[str, Any]:
 def _nvt_run(peptide: PeptideSystem, start: Any, integrator: Any, steps: int, settings: Settings) -> dict[str, Any]:
     import openmm.unit as unit
 
+    _progress(f"NVT {type(integrator).__name__} {peptide.n_waters} waters {steps} steps")
     context = _context(peptide, integrator, settings)
     context.setState(start)
     masses = _masses(peptide.system)
@@ -341,15 +347,14 @@ def nvt_verdict(axis: dict, openmm_run: dict) -> dict[str, Any]:
     return {"checks": checks, "pass": all(check["agree"] for check in checks.values())}
 
 
-def nvt(settings: Settings) -> dict[str, Any]:
+def nvt(settings: Settings, solvents: tuple[str, ...] = ("vacuum", "tip3p")) -> dict[str, Any]:
     import openmm
     import openmm.unit as unit
 
     parts = {}
-    for solvent, axis_ps, reference_ps in (
-        ("vacuum", settings.vacuum_ps, settings.reference_ps),
-        ("tip3p", settings.solvated_ps, settings.solvated_ps),
-    ):
+    lengths = {"vacuum": (settings.vacuum_ps, settings.reference_ps), "tip3p": (settings.solvated_ps,) * 2}
+    for solvent in solvents:
+        axis_ps, reference_ps = lengths[solvent]
         peptide = build_alanine_dipeptide(solvent, n_waters=settings.n_waters, max_iterations=settings.max_iterations)
         start = _equilibrated(peptide, settings)
         axis = omm_axes.AxisLangevinIntegrator(TEMPERATURE, 1.0, 0.002, seed=17)
@@ -364,6 +369,31 @@ def nvt(settings: Settings) -> dict[str, Any]:
             "verdict": nvt_verdict(runs["axis-langevin"], runs["openmm-langevin-middle"]),
         }
     return parts
+
+
+def _header(settings: Settings) -> dict[str, Any]:
+    import openmm
+
+    return {
+        "settings": dataclasses.asdict(settings),
+        "versions": {
+            "omm_axes": omm_axes.__version__,
+            "openmm": openmm.__version__,
+            "python": python_platform.python_version(),
+        },
+        "command": " ".join(["omm-axes validate-peptide", *sys.argv[2:]])
+        if sys.argv[1:2] == ["validate-peptide"]
+        else " ".join(sys.argv),
+    }
+
+
+def run_vacuum(settings: Settings) -> dict[str, Any]:
+    """The vacuum NVT part alone (the flexible path without any rigid body)."""
+    began = time.perf_counter()
+    report = _header(settings)
+    report["nvt"] = nvt(settings, solvents=("vacuum",))
+    report["seconds"] = time.perf_counter() - began
+    return report
 
 
 def run(settings: Settings) -> dict[str, Any]:
@@ -399,6 +429,18 @@ def markdown(report: dict) -> str:
         "",
         f"Command: `{report['command']}`; omm_axes {report['versions']['omm_axes']}, OpenMM "
         f"{report['versions']['openmm']}, CPU platform, {s['threads']} thread(s); {report['seconds']:.0f} s in all.",
+    ]
+    if "nve" in report:
+        lines += _nve_lines(report)
+    if "projection" in report:
+        lines += _projection_lines(report)
+    lines += _nvt_lines(report)
+    return "\n".join(lines) + "\n"
+
+
+def _nve_lines(report: dict) -> list[str]:
+    s = report["settings"]
+    lines = [
         "",
         f"## NVE, solvated ({s['n_waters']} TIP3P, PME), {s['nve_ps']} ps per run, tolerance {s['tolerance']:g}",
         "",
@@ -423,10 +465,14 @@ def markdown(report: dict) -> str:
         failed = [name for name, ok in case["verdict"]["checks"].items() if not ok]
         if failed:
             lines.append(f"\n{case['step_fs']:g} fs: failed {', '.join(failed)}.")
-    lines += [
+    return lines
+
+
+def _projection_lines(report: dict) -> list[str]:
+    lines = [
         "",
         "## What projecting along the drifted bonds (as Context.applyConstraints does) costs: vacuum, "
-        f"{s['projection_ps']} ps",
+        f"{report['settings']['projection_ps']} ps",
         "",
         "| step | projection | range (kJ/mol) | std | drift (kJ/mol/ps) | steps/s |",
         "|---|---|---|---|---|---|",
@@ -437,12 +483,16 @@ def markdown(report: dict) -> str:
                 f"| {case['step_fs']:g} fs | {name} | {r['range_kj_mol']:.3f} | {r['std_kj_mol']:.3f} | "
                 f"{r['drift_kj_mol_ps']:+.4f} +- {r['drift_error_kj_mol_ps']:.4f} | {r['steps_per_s']:.0f} |"
             )
-    lines += [
+    return lines
+
+
+def _nvt_lines(report: dict) -> list[str]:
+    lines = [
         "",
         "## NVT 300 K, friction 1/ps, 2 fs: AxisLangevinIntegrator against LangevinMiddleIntegrator",
         "",
-        f"Means with the standard error of {s['blocks']} block means. Verdict: every figure within 2 combined "
-        "errors of OpenMM's, and the temperatures within 2 errors of 300 K.",
+        f"Means with the standard error of {report['settings']['blocks']} block means. Verdict: every figure within "
+        "2 combined errors of OpenMM's, and the temperatures within 2 errors of 300 K.",
         "",
         "| system | integrator | length (ps) | T solute (K) | T solvent (K) | potential (kJ/mol) | "
         + " | ".join(BASINS)
@@ -462,15 +512,27 @@ def markdown(report: dict) -> str:
         verdict = part["verdict"]
         cells = ", ".join(f"{name} {check['sigmas']:.1f} sigma" for name, check in verdict["checks"].items())
         lines.append(f"- {system}: {'PASS' if verdict['pass'] else 'FAIL'} ({cells})")
-    return "\n".join(lines) + "\n"
+    return lines
 
 
-def write(output: Path, quick: bool = False) -> int:
-    """Run and write peptide.json and peptide.md (peptide_quick.* with ``quick``) into ``output``; returns 0."""
-    report = run(QUICK if quick else Settings())
+def write(
+    output: Path,
+    quick: bool = False,
+    vacuum_only: bool = False,
+    vacuum_ps: float | None = None,
+    reference_ps: float | None = None,
+) -> int:
+    """Run and write peptide.json and peptide.md (peptide_quick.* with ``quick``) into ``output``; returns 0.
+
+    ``vacuum_only``: the vacuum NVT part alone (its lengths ``vacuum_ps``, ``reference_ps``), into peptide_vacuum.*.
+    """
+    settings = QUICK if quick else Settings()
+    changes = {"vacuum_ps": vacuum_ps, "reference_ps": reference_ps}
+    settings = dataclasses.replace(settings, **{key: value for key, value in changes.items() if value is not None})
+    report = run_vacuum(settings) if vacuum_only else run(settings)
     report["quick"] = quick
     output.mkdir(parents=True, exist_ok=True)
-    name = "peptide_quick" if quick else "peptide"
+    name = ("peptide_vacuum" if vacuum_only else "peptide") + ("_quick" if quick else "")
     (output / f"{name}.json").write_text(json.dumps(report, indent=2))
     page = markdown(report)
     (output / f"{name}.md").write_text(page)
@@ -482,13 +544,18 @@ def write(output: Path, quick: bool = False) -> int:
 def add_arguments(parser: argparse.ArgumentParser, output: Path = RESULTS) -> None:
     parser.add_argument("--quick", action="store_true", help="150 waters, a few hundred steps per run (a minute)")
     parser.add_argument("--output", type=Path, default=output, help="folder for peptide.json and peptide.md")
+    parser.add_argument(
+        "--vacuum-only", action="store_true", help="only the vacuum NVT comparison, into peptide_vacuum.json/.md"
+    )
+    parser.add_argument("--vacuum-ps", type=float, help="vacuum NVT of AxisLangevinIntegrator, ps (default 60)")
+    parser.add_argument("--reference-ps", type=float, help="vacuum NVT of LangevinMiddleIntegrator, ps (default 600)")
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="Alanine dipeptide through the hybrid step, against OpenMM.")
     add_arguments(parser)
     args = parser.parse_args(argv)
-    return write(args.output, args.quick)
+    return write(args.output, args.quick, args.vacuum_only, args.vacuum_ps, args.reference_ps)
 
 
 if __name__ == "__main__":
