@@ -146,7 +146,8 @@ def _energy_figures(times: np.ndarray, energies: np.ndarray) -> dict[str, float]
     residual = energies - (slope * times + intercept)
     # Standard error of the slope from the residuals, inflated by the residuals' correlation (block estimate).
     spread = float(np.sqrt(np.sum((times - times.mean()) ** 2)))
-    g = max(1.0, float(block_mean(residual, 10)[1] ** 2 * residual.size / max(residual.var(), 1e-300)))
+    blocks = max(2, min(10, residual.size // 4))
+    g = max(1.0, float(block_mean(residual, blocks)[1] ** 2 * residual.size / max(residual.var(), 1e-300)))
     error = float(residual.std() * math.sqrt(g) / spread) if spread > 0 else float("nan")
     return {
         "range_kj_mol": float(np.ptp(energies)),
