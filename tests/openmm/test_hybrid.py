@@ -323,3 +323,20 @@ def test_rigid_triangle_inside_a_flexible_molecule_is_held_by_rattle():
         ranges[name] = np.ptp(_energies(context, integrator, 1000))
         assert _constraint_deviation(context) < 1e-9
     assert ranges["axis"] == pytest.approx(ranges["verlet"], rel=0.3)
+
+
+@pytest.mark.parametrize("constraints, n_constraints", [("AllBonds", 21), ("HAngles", 30)])
+def test_allbonds_and_hangles_peptides_follow_verlet_and_ccma(constraints, n_constraints):
+    peptide = build_alanine_dipeptide("vacuum", constraints=constraints)
+    assert peptide.system.getNumConstraints() == n_constraints
+    ranges = {}
+    for name in ("axis", "verlet"):
+        integrator = omm_axes.AxisIntegrator(0.002) if name == "axis" else openmm.VerletIntegrator(0.002)
+        integrator.setConstraintTolerance(1e-10)
+        context = _context(peptide, integrator, REFERENCE)
+        ranges[name] = np.ptp(_energies(context, integrator, 300))
+        assert _constraint_deviation(context) < 1e-9
+        if name == "axis":
+            assert integrator.degrees_of_freedom == 3 * 22 - n_constraints
+    # One molecule (AllBonds) or triangles on flexible chains (HAngles): the same RATTLE dynamics as CCMA's.
+    assert ranges["axis"] == pytest.approx(ranges["verlet"], rel=0.05)
