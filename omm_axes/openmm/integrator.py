@@ -11,8 +11,8 @@ explicitly), takes the rigid bodies from the System's constraint clusters, with 
 sites as massless body-fixed sites (:func:`~omm_axes.openmm.system.bodies_from_system`; clusters
 that their constraints do not make rigid move by RATTLE in the splitting step,
 :mod:`~omm_axes.openmm.hybrid`), and drives an :class:`~omm_axes.core.dynamics.AxisDynamics`
-whose forces come from that same Context, on its platform. After every ``step`` the Context holds the true site positions and velocities, its
-virtual sites lie exactly where their definitions put them (written from the bodies, not
+whose forces come from that same Context, on its platform. After every ``step`` the Context
+holds the true site positions and velocities, its virtual sites lie exactly where their definitions put them (written from the bodies, not
 recomputed), time and step count have advanced exactly as a ``VerletIntegrator``'s would, so every reporter
 sees true values; ``computeSystemTemperature`` counts 6 degrees of freedom per non-linear
 body, 5 per linear body, 3 per free particle, minus 3 with a ``CMMotionRemover``.
