@@ -12,10 +12,12 @@ sites as massless body-fixed sites (:func:`~omm_axes.openmm.system.bodies_from_s
 that their constraints do not make rigid move by RATTLE in the splitting step,
 :mod:`~omm_axes.openmm.hybrid`), and drives an :class:`~omm_axes.core.dynamics.AxisDynamics`
 whose forces come from that same Context, on its platform. After every ``step`` the Context
-holds the true site positions and velocities, its virtual sites lie exactly where their definitions put them (written from the bodies, not
-recomputed), time and step count have advanced exactly as a ``VerletIntegrator``'s would, so every reporter
-sees true values; ``computeSystemTemperature`` counts 6 degrees of freedom per non-linear
-body, 5 per linear body, 3 per free particle, minus 3 with a ``CMMotionRemover``.
+holds the true site positions and velocities, its virtual sites lie exactly where their
+definitions put them (written from the bodies, not recomputed), time and step count have
+advanced exactly as a ``VerletIntegrator``'s would, so every reporter sees true values;
+``computeSystemTemperature`` counts 6 degrees of freedom per non-linear body, 5 per linear
+body, 3 per free particle, minus one per constraint of the flexible molecules, minus 3 with a
+``CMMotionRemover``.
 
 Whatever state the Context holds when a ``step`` begins, if it is not what this integrator
 wrote (``setPositions``, ``setVelocitiesToTemperature``, a minimization, ``loadState``), it is
