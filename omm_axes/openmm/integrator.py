@@ -8,13 +8,16 @@ Swap one line of an ordinary OpenMM script::
 How it works. ``AxisIntegrator`` is an ``openmm.CustomIntegrator`` whose ``step`` is done in
 Python: on the first call it finds its Context (automatically; ``bind(context)`` does it
 explicitly), takes the rigid bodies from the System's constraint clusters, with their virtual
-sites as massless body-fixed sites (:func:`~omm_axes.openmm.system.bodies_from_system`), and drives an
-:class:`~omm_axes.core.dynamics.AxisDynamics` whose forces come from that same Context, on its
-platform. After every ``step`` the Context holds the true site positions and velocities, its
-virtual sites lie exactly where their definitions put them (written from the bodies, not
-recomputed), time and step count have advanced exactly as a ``VerletIntegrator``'s would, so every reporter
-sees true values; ``computeSystemTemperature`` counts 6 degrees of freedom per non-linear
-body, 5 per linear body, 3 per free particle, minus 3 with a ``CMMotionRemover``.
+sites as massless body-fixed sites (:func:`~omm_axes.openmm.system.bodies_from_system`; clusters
+that their constraints do not make rigid move by RATTLE in the splitting step,
+:mod:`~omm_axes.openmm.hybrid`), and drives an :class:`~omm_axes.core.dynamics.AxisDynamics`
+whose forces come from that same Context, on its platform. After every ``step`` the Context
+holds the true site positions and velocities, its virtual sites lie exactly where their
+definitions put them (written from the bodies, not recomputed), time and step count have
+advanced exactly as a ``VerletIntegrator``'s would, so every reporter sees true values;
+``computeSystemTemperature`` counts 6 degrees of freedom per non-linear body, 5 per linear
+body, 3 per free particle, minus one per constraint of the flexible molecules, minus 3 with a
+``CMMotionRemover``.
 
 Whatever state the Context holds when a ``step`` begins, if it is not what this integrator
 wrote (``setPositions``, ``setVelocitiesToTemperature``, a minimization, ``loadState``), it is
@@ -64,6 +67,7 @@ Copying or pickling the integrator raises TypeError.
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import sys
 import warnings
@@ -87,6 +91,7 @@ from omm_axes.core.settings import validate_settings
 from omm_axes.openmm.between_steps import GLOBAL_VARIABLES as _BETWEEN_STEP_VARIABLES
 from omm_axes.openmm.between_steps import BetweenStepAction, MonteCarloVolumeMove, between_step_actions
 from omm_axes.openmm.forces import _HAS_DIRECT_COPY, OpenMMForces
+from omm_axes.openmm.hybrid import hybrid_settings
 from omm_axes.openmm.system import SystemBodies, bodies_from_system
 from omm_axes.units import BOLTZMANN, to_md
 
@@ -186,7 +191,9 @@ class AxisIntegrator(openmm.CustomIntegrator, metaclass=_Backends):
     ----------
     timestep : float or Quantity
         Step size h (ps, or a time quantity), as for ``VerletIntegrator``.
-    method : {"paper", "rk5", "rk4", "splitting"}
+    method : {None, "paper", "rk5", "rk4", "splitting"}
+        None (the default): ``"paper"`` for a System of rigid bodies and free particles, ``"splitting"``
+        where it has flexible parts (:mod:`omm_axes.openmm.hybrid`), decided when the Context is taken up.
         ``"paper"``: RK5 start, then the seventh-order predictor-corrector (Gear's in the
         Lagrangian form, one force evaluation per step; see :mod:`omm_axes.core.schemes`).
         ``"splitting"``: the symplectic, time-reversible second-order splitting with exact
@@ -228,7 +235,7 @@ class AxisIntegrator(openmm.CustomIntegrator, metaclass=_Backends):
     def __init__(
         self,
         timestep: Any,
-        method: str = "paper",
+        method: str | None = None,
         *,
         form: str = "lagrangian",
         correction: str | None = "paper",
@@ -258,6 +265,8 @@ class AxisIntegrator(openmm.CustomIntegrator, metaclass=_Backends):
         if int(start_substeps) < 1 or int(start_intervals) < 1:
             raise ValueError("start_substeps and start_intervals must be at least 1")
         # Everything is checked before anything is built.
+        self._method_defaulted = method is None
+        method = "paper" if method is None else method
         self._settings = validate_settings(
             method,
             form,
@@ -375,10 +384,12 @@ class AxisIntegrator(openmm.CustomIntegrator, metaclass=_Backends):
         found = bodies_from_system(system, positions, self._groups)
         if shapes_from_checkpoint:
             found = self._stored_shapes(found)
+        settings, method_options = hybrid_settings(self._settings, found, system, self, self._method_defaulted)
+        self._settings = settings
+        self._row_slots = settings.history_layout.values_per_site // 3
         self._system_bodies = found
         backend = OpenMMForces(None, context=context)
         forces = backend if found.identity_order else _PermutedForces(backend, found.order)
-        settings = self._settings
         self._dynamics = AxisDynamics(
             found.bodies,
             forces,
@@ -388,9 +399,10 @@ class AxisIntegrator(openmm.CustomIntegrator, metaclass=_Backends):
             start_steps=settings.start_steps,
             form=settings.form,
             correction=settings.correction,
-            method_options=dict(settings.method_options),
+            method_options=method_options,
             kernels=self._kernels,
         )
+        self._dynamics.molecules = found.molecules
         try:
             # CMMotionRemover, MonteCarloBarostat, AndersenThermostat: applied before each step; others refused here.
             self._between_steps = between_step_actions(system.getForces(), context, self._dynamics, self)
@@ -421,9 +433,7 @@ class AxisIntegrator(openmm.CustomIntegrator, metaclass=_Backends):
             stop = start + body.n_sites
             bodies.append(RigidBody.from_principal_frame(body.masses, lambdas[start], coordinates[start:stop]))
             start = stop
-        return SystemBodies(
-            bodies, found.order, found.n_particles, found.removed_degrees_of_freedom, found.constraints_independent
-        )
+        return dataclasses.replace(found, bodies=bodies)
 
     # -- state exchange with the Context ---------------------------------------------------------
 
@@ -679,16 +689,19 @@ class AxisIntegrator(openmm.CustomIntegrator, metaclass=_Backends):
 
     @property
     def degrees_of_freedom(self) -> int:
-        """6 per non-linear body, 5 per linear body, 3 per free particle, minus 3 with a CMMotionRemover."""
+        """6 per non-linear body, 5 per linear body, 3 per free or flexible particle, minus 1 per constraint of the
+        flexible molecules, minus 3 with a CMMotionRemover: OpenMM's count."""
         dynamics = self.dynamics
-        return dynamics.bodies.degrees_of_freedom - self._engine()[1].removed_degrees_of_freedom
+        found = self._engine()[1]
+        return dynamics.bodies.degrees_of_freedom - found.removed_degrees_of_freedom - found.n_flexible_constraints
 
     def _part_degrees_of_freedom(self) -> dict[str, int]:
-        """Degrees of freedom of translation (3 per body, minus 3 with a CMMotionRemover) and rotation."""
+        """Degrees of freedom of translation (3 per body, minus 1 per constraint of the flexible molecules, minus 3
+        with a CMMotionRemover) and rotation."""
         dynamics, found = self._engine()
         n_bodies = dynamics.bodies.n_bodies
         return {
-            "translational": 3 * n_bodies - found.removed_degrees_of_freedom,
+            "translational": 3 * n_bodies - found.removed_degrees_of_freedom - found.n_flexible_constraints,
             "rotational": dynamics.bodies.degrees_of_freedom - 3 * n_bodies,
         }
 

@@ -3,7 +3,9 @@
 :data:`METHODS` maps a name to a factory: ``paper`` (RK5 start, then the seventh-order Gear or
 Adams predictor-corrector, :mod:`~omm_axes.core.schemes.predictor_corrector`), ``splitting`` (the
 symplectic scheme of :mod:`~omm_axes.core.splitting`; with the option ``thermostat`` its
-Langevin or stochastic-velocity-rescaling form of :mod:`~omm_axes.core.thermostats`), ``rk5`` and ``rk4``
+Langevin or stochastic-velocity-rescaling form of :mod:`~omm_axes.core.thermostats`; with the option
+``constraints`` (:class:`~omm_axes.core.constraints.BondConstraints` between point bodies) the flexible
+molecules by RATTLE in the same step, :mod:`~omm_axes.core.schemes.hybrid`), ``rk5`` and ``rk4``
 (:mod:`~omm_axes.core.schemes.runge_kutta`). Every scheme satisfies the :class:`Scheme` protocol
 (:mod:`~omm_axes.core.schemes.protocol`); the derivation of the predictor-correctors is in their
 module's docstring.
@@ -11,10 +13,13 @@ module's docstring.
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 from typing import Any, Protocol
 
 from omm_axes.core.checkpoint import HistoryLayout
+from omm_axes.core.constraints import BondConstraints
+from omm_axes.core.schemes.hybrid import HybridSplittingScheme
 from omm_axes.core.schemes.predictor_corrector import (
     GEAR_SECOND_ORDER,
     AdamsPredictorCorrector,
@@ -41,6 +46,7 @@ __all__ = [
     "ButcherTableau",
     "Derivative",
     "GearPredictorCorrector",
+    "HybridSplittingScheme",
     "MethodFactory",
     "PredictorCorrector",
     "RungeKutta",
@@ -136,25 +142,43 @@ class _SplittingMethod:
         timestep: float,
         system: SplittingSystem | None = None,
         thermostat: Thermostat | None = None,
+        constraints: BondConstraints | None = None,
+        constraint_reference: str | None = None,
         **options: Any,
     ) -> SplittingScheme:
         unknown = set(options) - {"start_timestep", "start_steps"}
         if unknown:
             raise TypeError(
-                f"the splitting scheme takes no options but a thermostat, got {', '.join(sorted(unknown))}"
+                "the splitting scheme takes no options but a thermostat and constraints, "
+                f"got {', '.join(sorted(unknown))}"
             )
         if system is None:
             raise ValueError("the splitting scheme integrates a form's bodies: build it with system=<Lagrangian form>")
+        if constraints is not None and constraints.n_constraints:
+            if constraint_reference is not None:  # RATTLE's bonds or the drifted ones (a measurement)
+                constraints = dataclasses.replace(constraints, reference=constraint_reference)
+            return HybridSplittingScheme(timestep, system, constraints, thermostat)
         if thermostat is not None:
             return ThermostattedSplittingScheme(timestep, system, thermostat)
         return SplittingScheme(timestep, system)
 
     def history_layout(self, timestep: float, **options: Any) -> HistoryLayout:
-        unknown = set(options) - {"start_timestep", "start_steps", "system", "thermostat"}
+        unknown = set(options) - {
+            "start_timestep",
+            "start_steps",
+            "system",
+            "thermostat",
+            "constraints",
+            "constraint_reference",
+        }
         if unknown:
             raise TypeError(
-                f"the splitting scheme takes no options but a thermostat, got {', '.join(sorted(unknown))}"
+                "the splitting scheme takes no options but a thermostat and constraints, "
+                f"got {', '.join(sorted(unknown))}"
             )
+        constraints = options.get("constraints")
+        if constraints is not None and not isinstance(constraints, BondConstraints):
+            raise TypeError(f"constraints must be a BondConstraints, got {constraints!r}")
         thermostat = options.get("thermostat")
         if thermostat is not None and not callable(getattr(thermostat, "apply", None)):
             raise TypeError(f"thermostat must have an apply(...) method like LangevinThermostat, got {thermostat!r}")
