@@ -15,4 +15,4 @@ if __name__ == "__main__":  # dask starts its worker processes by importing this
     with local_cluster(2) as address:  # or the address of a running scheduler, "tcp://head:8786"
         result = run_sweep(spec, "scan", scheduler=address, plots=False)
     for row in result.rows:  # also in scan/sweep.csv and scan/sweep.json
-        print(row["task"], "failed:" if row["failed"] else "relative energy range", row["error"] or row["rel_energy_range"])
+        print(row["task"], row["error"] if row["failed"] else f"relative energy range {row['rel_energy_range']:.1e}")
