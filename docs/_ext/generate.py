@@ -174,6 +174,7 @@ def write_results() -> list[str]:
 
 #: The layers, top of the import graph last; each row of the generated table is a module in one of these folders.
 LAYERS = [
+    ("omm_axes", "omm_axes"),
     ("omm_axes/core", "omm_axes.core"),
     ("omm_axes/core/schemes", "omm_axes.core.schemes"),
     ("omm_axes/core/kernels", "omm_axes.core.kernels"),
