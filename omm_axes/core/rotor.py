@@ -102,14 +102,16 @@ B. C. Carlson, Numer. Algorithms 10, 13 (1995); NIST DLMF 19.25.14.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ellipj, ellipkinc, ellipkm1, elliprj
 
 from omm_axes.core.rigidbody import RigidBodySet
-from omm_axes.core.splitting import linear_rotor_rotation
+from omm_axes.core.splitting import linear_rotor_rotation, rotor_flow
 
-__all__ = ["SYMMETRY_TOLERANCE", "exact_free_rotation", "exact_rotor_flow"]
+__all__ = ["ROTATIONS", "SYMMETRY_TOLERANCE", "RotorFlow", "check_rotation", "exact_free_rotation", "exact_rotor_flow"]
 
 #: Relative difference of two moments of inertia below which a body is treated as a symmetric top.
 #: The closed form then differs from the exact asymmetric flow by about this fraction of the angle.
@@ -322,3 +324,24 @@ def exact_rotor_flow(
         New arrays; point masses are left as they are.
     """
     return exact_free_rotation(axes, body_angular_momenta, bodies.moments_of_inertia, duration)
+
+
+#: (axes (n, 3, 3), body angular momenta (n, 3), bodies, duration ps) -> (axes, body angular momenta).
+RotorFlow = Callable[[NDArray, NDArray, RigidBodySet, float], tuple[NDArray, NDArray]]
+
+
+def _composition(axes: NDArray, body_angular_momenta: NDArray, bodies: RigidBodySet, duration: float):
+    return rotor_flow(axes, body_angular_momenta, bodies, duration)
+
+
+#: The free-rotor flows of the splitting scheme by name (its option ``rotation``): ``composition``, the
+#: symmetric 1-2-3-2-1 product of rotations about the principal axes (second order in the step), and
+#: ``exact``, :func:`exact_rotor_flow`.
+ROTATIONS: dict[str, RotorFlow] = {"composition": _composition, "exact": exact_rotor_flow}
+
+
+def check_rotation(rotation: object) -> str:
+    """``rotation`` if it names a flow of :data:`ROTATIONS`; a one-line ValueError otherwise."""
+    if not isinstance(rotation, str) or rotation not in ROTATIONS:
+        raise ValueError(f"unknown rotation {rotation!r}; choose one of: {', '.join(ROTATIONS)}")
+    return rotation

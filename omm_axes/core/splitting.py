@@ -421,6 +421,7 @@ def splitting_step(
     bodies: RigidBodySet,
     timestep: float,
     sequence: Sequence[tuple[int, float]] = ROTOR_SEQUENCE,
+    rotation: Callable[[NDArray, NDArray, RigidBodySet, float], tuple[NDArray, NDArray]] | None = None,
 ) -> SplittingState:
     """One step K(h/2) D(h) K(h/2) of the splitting scheme; one call of ``generalized_forces``.
 
@@ -435,6 +436,9 @@ def splitting_step(
         h (ps); a negative h steps backwards.
     sequence : sequence of (axis, fraction)
         Free-rotor composition (:data:`ROTOR_SEQUENCE`).
+    rotation : callable, optional
+        (axes, body angular momenta, bodies, duration) -> (axes, body angular momenta): the free-rotor
+        flow in place of the composition, e.g. :func:`omm_axes.core.rotor.exact_rotor_flow`.
 
     Returns
     -------
@@ -452,7 +456,10 @@ def splitting_step(
         half,
     )
     centers = translate(state.centers, momenta, bodies.masses, timestep)
-    axes, angular = rotor_flow(state.axes, angular, bodies, timestep, sequence)
+    if rotation is None:
+        axes, angular = rotor_flow(state.axes, angular, bodies, timestep, sequence)
+    else:
+        axes, angular = rotation(state.axes, angular, bodies, timestep)
     center_forces, axis_forces = generalized_forces(centers, axes)
     momenta, angular = kick(momenta, angular, axes, center_forces, axis_forces, bodies, half)
     return SplittingState(centers, momenta, axes, angular, center_forces, axis_forces)

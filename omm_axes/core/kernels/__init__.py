@@ -334,22 +334,31 @@ class CompiledForm:
         timestep: float,
         sequence: NDArray,
         middle: Callable[[SplittingBuffers], None] | None = None,
+        rotation: Callable[[SplittingBuffers, float], None] | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """K(h/2) D(h) K(h/2) from the corrected y and the history row; returns (raw y, new row).
 
         Each stage is one compiled pass on :attr:`splitting` (a :class:`SplittingBuffers`). With
         ``middle`` (a thermostat's update of ``momenta`` and ``angular`` in place), the free flow is
-        split around it: K(h/2) D(h/2) middle D(h/2) K(h/2).
+        split around it: K(h/2) D(h/2) middle D(h/2) K(h/2). With ``rotation`` (a free-rotor flow of
+        ``axes`` and ``angular`` in place for a duration), it follows each compiled free flow, which
+        then should rotate by an empty ``sequence``.
         """
         half = 0.5 * timestep
         buffers = self.splitting_begin(y, row)
+
+        def flow(duration: float) -> None:
+            self.splitting_flow(duration, sequence)
+            if rotation is not None:
+                rotation(buffers, duration)
+
         self.splitting_kick(half)
         if middle is None:
-            self.splitting_flow(timestep, sequence)
+            flow(timestep)
         else:
-            self.splitting_flow(half, sequence)
+            flow(half)
             middle(buffers)
-            self.splitting_flow(half, sequence)
+            flow(half)
         self.splitting_forces()
         self.splitting_kick(half)
         return self.splitting_end()

@@ -3,8 +3,9 @@
 :data:`METHODS` maps a name to a factory: ``paper`` (RK5 start, then the seventh-order Gear or
 Adams predictor-corrector, :mod:`~omm_axes.core.schemes.predictor_corrector`), ``splitting`` (the
 symplectic scheme of :mod:`~omm_axes.core.splitting`; with the option ``thermostat`` its
-Langevin or stochastic-velocity-rescaling form of :mod:`~omm_axes.core.thermostats`), ``rk5`` and ``rk4``
-(:mod:`~omm_axes.core.schemes.runge_kutta`). Every scheme satisfies the :class:`Scheme` protocol
+Langevin or stochastic-velocity-rescaling form of :mod:`~omm_axes.core.thermostats`; with the option
+``rotation="exact"`` the exact free-rotor flow of :mod:`~omm_axes.core.rotor` in place of the composition),
+``rk5`` and ``rk4`` (:mod:`~omm_axes.core.schemes.runge_kutta`). Every scheme satisfies the :class:`Scheme` protocol
 (:mod:`~omm_axes.core.schemes.protocol`); the derivation of the predictor-correctors is in their
 module's docstring.
 """
@@ -15,6 +16,7 @@ import inspect
 from typing import Any, Protocol
 
 from omm_axes.core.checkpoint import HistoryLayout
+from omm_axes.core.rotor import check_rotation
 from omm_axes.core.schemes.predictor_corrector import (
     GEAR_SECOND_ORDER,
     AdamsPredictorCorrector,
@@ -136,25 +138,30 @@ class _SplittingMethod:
         timestep: float,
         system: SplittingSystem | None = None,
         thermostat: Thermostat | None = None,
+        rotation: str = "composition",
         **options: Any,
     ) -> SplittingScheme:
         unknown = set(options) - {"start_timestep", "start_steps"}
         if unknown:
             raise TypeError(
-                f"the splitting scheme takes no options but a thermostat, got {', '.join(sorted(unknown))}"
+                "the splitting scheme takes no options but a thermostat and a rotation, "
+                f"got {', '.join(sorted(unknown))}"
             )
         if system is None:
             raise ValueError("the splitting scheme integrates a form's bodies: build it with system=<Lagrangian form>")
         if thermostat is not None:
-            return ThermostattedSplittingScheme(timestep, system, thermostat)
-        return SplittingScheme(timestep, system)
+            return ThermostattedSplittingScheme(timestep, system, thermostat, rotation)
+        return SplittingScheme(timestep, system, rotation)
 
     def history_layout(self, timestep: float, **options: Any) -> HistoryLayout:
-        unknown = set(options) - {"start_timestep", "start_steps", "system", "thermostat"}
+        unknown = set(options) - {"start_timestep", "start_steps", "system", "thermostat", "rotation"}
         if unknown:
             raise TypeError(
-                f"the splitting scheme takes no options but a thermostat, got {', '.join(sorted(unknown))}"
+                "the splitting scheme takes no options but a thermostat and a rotation, "
+                f"got {', '.join(sorted(unknown))}"
             )
+        if "rotation" in options:
+            check_rotation(options["rotation"])
         thermostat = options.get("thermostat")
         if thermostat is not None and not callable(getattr(thermostat, "apply", None)):
             raise TypeError(f"thermostat must have an apply(...) method like LangevinThermostat, got {thermostat!r}")

@@ -31,6 +31,7 @@ from omm_axes.core import splitting as sp
 from omm_axes.core.checkpoint import HistoryLayout, SchemeHistory
 from omm_axes.core.correction import complete_axes
 from omm_axes.core.rigidbody import RigidBodySet
+from omm_axes.core.rotor import ROTATIONS, check_rotation, exact_free_rotation
 from omm_axes.core.schemes.protocol import Derivative
 
 __all__ = ["SplittingScheme", "SplittingSystem"]
@@ -64,6 +65,10 @@ class SplittingScheme:
         Step h (ps).
     system : SplittingSystem
         The Lagrangian form of the dynamics (bodies, generalized forces, layout of y).
+    rotation : {"composition", "exact"}
+        The free-rotor flow (:data:`~omm_axes.core.rotor.ROTATIONS`): the 1-2-3-2-1 composition of
+        rotations about the principal axes, or the exact flow of :mod:`~omm_axes.core.rotor`. The
+        compiled step runs the exact flow in NumPy between its compiled stages.
     """
 
     name = "splitting"
@@ -77,7 +82,8 @@ class SplittingScheme:
         super().__init_subclass__(**kwargs)
         cls.compiled_kernels = bool(cls.__dict__.get("compiled_kernels", False))
 
-    def __init__(self, timestep: float, system: SplittingSystem):
+    def __init__(self, timestep: float, system: SplittingSystem, rotation: str = "composition"):
+        self.rotation = check_rotation(rotation)
         self.timestep = float(timestep)
         self.system = system
         self.bodies = system.bodies
@@ -86,7 +92,24 @@ class SplittingScheme:
         self._raw: sp.SplittingState | None = None  # the uncorrected end of the step just advanced
         self._pending_row: NDArray[np.float64] | None = None  # the row of a compiled step just advanced
         self._sequence = np.array(sp.ROTOR_SEQUENCE, dtype=float)
+        self._rotor_flow = None if self.rotation == "composition" else ROTATIONS[self.rotation]
+        self._rotors = np.flatnonzero(system.bodies.n_axes >= 2)
+        if self._rotor_flow is not None:
+            self._sequence = np.zeros((0, 2))  # the compiled flow then translates (and turns linear bodies) only
         self._steps_taken = 0
+
+    def _compiled_rotation(self) -> Any:
+        """The free-rotor flow of the 3-D and planar bodies in place on a compiled step's buffers, or None."""
+        if self._rotor_flow is None:
+            return None
+        rotors = self._rotors
+        inertia = self.bodies.moments_of_inertia[rotors]
+
+        def rotate(buffers: Any, duration: float) -> None:
+            axes, angular = exact_free_rotation(buffers.axes[rotors], buffers.angular[rotors], inertia, duration)
+            buffers.axes[rotors], buffers.angular[rotors] = axes, angular
+
+        return rotate
 
     @classmethod
     def layout_for(cls) -> HistoryLayout:
@@ -144,10 +167,14 @@ class SplittingScheme:
         """
         compiled = getattr(self.system, "compiled", None)
         if compiled is not None and self._row is not None and self.compiled_kernels:
-            raw_y, self._pending_row = compiled.splitting_step(y, self._row, self.timestep, self._sequence)
+            raw_y, self._pending_row = compiled.splitting_step(
+                y, self._row, self.timestep, self._sequence, rotation=self._compiled_rotation()
+            )
             self._raw = None
             return raw_y
-        raw = sp.splitting_step(self._state(y), self.system.generalized_forces, self.bodies, self.timestep)
+        raw = sp.splitting_step(
+            self._state(y), self.system.generalized_forces, self.bodies, self.timestep, rotation=self._rotor_flow
+        )
         self._raw = raw
         center_velocities, axes_velocity = sp.state_velocities(raw, self.bodies)
         return self.system.pack(raw.centers, center_velocities, raw.axes, axes_velocity)
@@ -232,8 +259,10 @@ class SplittingScheme:
         return True
 
 
-def make_splitting(timestep: float, system: SplittingSystem | None = None, **_: Any) -> SplittingScheme:
+def make_splitting(
+    timestep: float, system: SplittingSystem | None = None, rotation: str = "composition", **_: Any
+) -> SplittingScheme:
     """Build a :class:`SplittingScheme`; ``system`` is the Lagrangian form (required)."""
     if system is None:
         raise ValueError("the splitting scheme needs the form's forces: build it with system=<Lagrangian form>")
-    return SplittingScheme(timestep, system)
+    return SplittingScheme(timestep, system, rotation)

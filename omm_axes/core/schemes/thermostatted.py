@@ -54,14 +54,18 @@ class ThermostattedSplittingScheme(SplittingScheme):
         The Lagrangian form.
     thermostat : Thermostat
         The middle factor; read at every step, so changes to its parameters take effect at the next one.
+    rotation : {"composition", "exact"}
+        The free-rotor flow of each A(h/2), as for :class:`~omm_axes.core.schemes.splitting.SplittingScheme`.
     """
 
     #: The compiled stages of the splitting run this scheme's step too, with the thermostat's
     #: NumPy update of the momenta between them (:meth:`advance`).
     compiled_kernels = True
 
-    def __init__(self, timestep: float, system: SplittingSystem, thermostat: Thermostat):
-        super().__init__(timestep, system)
+    def __init__(
+        self, timestep: float, system: SplittingSystem, thermostat: Thermostat, rotation: str = "composition"
+    ):
+        super().__init__(timestep, system, rotation)
         self.thermostat = thermostat
         self._step_number: int | None = None
 
@@ -83,15 +87,42 @@ class ThermostattedSplittingScheme(SplittingScheme):
                 buffers.momenta[...] = momenta
                 buffers.angular[...] = angular
 
-            raw_y, self._pending_row = compiled.splitting_step(y, self._row, self.timestep, self._sequence, middle)
+            raw_y, self._pending_row = compiled.splitting_step(
+                y, self._row, self.timestep, self._sequence, middle, rotation=self._compiled_rotation()
+            )
             self._raw = None
             return raw_y
-        raw = thermostatted_step(
-            self._state(y), self.system.generalized_forces, self.bodies, self.timestep, self.thermostat, step
-        )
+        if self._rotor_flow is None:
+            raw = thermostatted_step(
+                self._state(y), self.system.generalized_forces, self.bodies, self.timestep, self.thermostat, step
+            )
+        else:
+            raw = self._step_with_rotation(self._state(y), step)
         self._raw = raw
         center_velocities, axes_velocity = sp.state_velocities(raw, self.bodies)
         return self.system.pack(raw.centers, center_velocities, raw.axes, axes_velocity)
+
+    def _step_with_rotation(self, state: sp.SplittingState, step: int) -> sp.SplittingState:
+        """:func:`~omm_axes.core.thermostats.thermostatted_step` with this scheme's free-rotor flow in each A(h/2)."""
+        bodies, half, rotate = self.bodies, 0.5 * self.timestep, self._rotor_flow
+        assert rotate is not None
+        momenta, angular = sp.kick(
+            state.center_momenta,
+            state.body_angular_momenta,
+            state.axes,
+            state.center_forces,
+            state.axis_forces,
+            bodies,
+            half,
+        )
+        centers = sp.translate(state.centers, momenta, bodies.masses, half)
+        axes, angular = rotate(state.axes, angular, bodies, half)
+        momenta, angular = self.thermostat.apply(momenta, angular, bodies, self.timestep, step)
+        centers = sp.translate(centers, momenta, bodies.masses, half)
+        axes, angular = rotate(axes, angular, bodies, half)
+        center_forces, axis_forces = self.system.generalized_forces(centers, axes)
+        momenta, angular = sp.kick(momenta, angular, axes, center_forces, axis_forces, bodies, half)
+        return sp.SplittingState(centers, momenta, axes, angular, center_forces, axis_forces)
 
     # -- half-step momenta (module docstring, eq. (1)) -------------------------------------------
 
