@@ -103,9 +103,15 @@ class _ThermostattedIntegrator(AxisIntegrator):
     """An AxisIntegrator whose splitting has a thermostat, with its parameters in global variables."""
 
     def __init__(
-        self, timestep: Any, thermostat: LangevinThermostat | CSVRThermostat, seed: int, **options: Any
+        self,
+        timestep: Any,
+        thermostat: LangevinThermostat | CSVRThermostat,
+        seed: int,
+        rotation: str = "composition",
+        **options: Any,
     ) -> None:
-        super().__init__(timestep, method="splitting", method_options={"thermostat": thermostat}, **options)
+        options["method_options"] = {"thermostat": thermostat, "rotation": rotation}
+        super().__init__(timestep, method="splitting", **options)
         self._thermostat = thermostat
         self._requested_seed = 0
         self.addGlobalVariable(_SEED, float(thermostat.seed))
@@ -241,6 +247,9 @@ class AxisLangevinIntegrator(_ThermostattedIntegrator):
         Rotational friction gamma_r (1/ps); by default ``frictionCoeff``.
     seed : int
         Random number seed; 0 picks one at random.
+    rotation : {"composition", "exact"}
+        The free-rotor flow of each A(h/2): the 1-2-3-2-1 composition, or the exact flow of
+        :mod:`omm_axes.core.rotor` (:class:`~omm_axes.core.schemes.splitting.SplittingScheme`).
     groups, constraint_tolerance, kernels
         As for :class:`~omm_axes.openmm.integrator.AxisIntegrator`.
 
@@ -263,6 +272,7 @@ class AxisLangevinIntegrator(_ThermostattedIntegrator):
         *,
         rotational_friction: Any = None,
         seed: int = 0,
+        rotation: str = "composition",
         groups: Any = None,
         constraint_tolerance: float = 1e-10,
         kernels: str = "auto",
@@ -274,7 +284,13 @@ class AxisLangevinIntegrator(_ThermostattedIntegrator):
             seed=1,
         )
         super().__init__(
-            stepSize, thermostat, seed, groups=groups, constraint_tolerance=constraint_tolerance, kernels=kernels
+            stepSize,
+            thermostat,
+            seed,
+            rotation,
+            groups=groups,
+            constraint_tolerance=constraint_tolerance,
+            kernels=kernels,
         )
         self.addGlobalVariable(self._FRICTION, thermostat.friction)
         self.addGlobalVariable(
@@ -329,6 +345,9 @@ class AxisCSVRIntegrator(_ThermostattedIntegrator):
         Step h (ps).
     seed : int
         Random number seed; 0 picks one at random.
+    rotation : {"composition", "exact"}
+        The free-rotor flow of each A(h/2): the 1-2-3-2-1 composition, or the exact flow of
+        :mod:`omm_axes.core.rotor` (:class:`~omm_axes.core.schemes.splitting.SplittingScheme`).
     groups, constraint_tolerance, kernels
         As for :class:`~omm_axes.openmm.integrator.AxisIntegrator`.
     """
@@ -342,6 +361,7 @@ class AxisCSVRIntegrator(_ThermostattedIntegrator):
         stepSize: Any,
         *,
         seed: int = 0,
+        rotation: str = "composition",
         groups: Any = None,
         constraint_tolerance: float = 1e-10,
         kernels: str = "auto",
@@ -352,7 +372,13 @@ class AxisCSVRIntegrator(_ThermostattedIntegrator):
             seed=1,
         )
         super().__init__(
-            stepSize, thermostat, seed, groups=groups, constraint_tolerance=constraint_tolerance, kernels=kernels
+            stepSize,
+            thermostat,
+            seed,
+            rotation,
+            groups=groups,
+            constraint_tolerance=constraint_tolerance,
+            kernels=kernels,
         )
         self.addGlobalVariable(self._RELAXATION_TIME, thermostat.relaxation_time)
 

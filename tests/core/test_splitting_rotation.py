@@ -126,6 +126,21 @@ def test_exact_rotation_removes_the_composition_error_of_free_rotation():
         assert np.abs(composition.site_positions() - reference.site_positions()).max() > 1e-8
 
 
+def test_frictionless_langevin_with_the_exact_flow_is_the_nve_step():
+    """With no friction the O step is the identity and B A(h/2) O A(h/2) B is B A(h/2) A(h/2) B; the exact flow
+    composes, A(h/2) A(h/2) = A(h), so the thermostatted step retraces the NVE step to round-off, which the
+    composition (not a flow: its two halves are not its whole) does not."""
+    ends = {}
+    for rotation in ("composition", "exact"):
+        for bath in (None, LangevinThermostat(300.0, 0.0, 0.0, seed=1)):
+            options = {"rotation": rotation} | ({} if bath is None else {"thermostat": bath})
+            dynamics = _tethered(method="splitting", timestep=0.004, method_options=options)
+            dynamics.step(50)
+            ends[rotation, bath is None] = dynamics.site_positions()
+    assert np.abs(ends["exact", True] - ends["exact", False]).max() < 1e-11
+    assert np.abs(ends["composition", True] - ends["composition", False]).max() > 1e-8
+
+
 def test_rotation_option_is_checked():
     body = RigidBody.from_sites(*BODY_SITES["spatial"][:2])
     with pytest.raises(ValueError, match="unknown rotation 'elliptic'; choose one of: composition, exact"):
