@@ -188,6 +188,15 @@ def markdown(result: dict[str, Any], command: str) -> str:
             f"± {row['energy_drift_error_per_molecule_per_ns']:.2f} "
             f"| {row['ms_per_step']:.2f} |"
         )
+    by_step: dict[float, dict[str, dict[str, Any]]] = {}
+    for row in result["rows"]:
+        by_step.setdefault(row["timestep_fs"], {})[row["rotation"]] = row
+    ratios = [
+        f"{h:g} fs {runs['exact']['energy_std_per_molecule'] / runs['composition']['energy_std_per_molecule']:.3f}"
+        for h, runs in by_step.items()
+        if set(runs) == set(ROTATIONS)
+    ]
+    lines += ["", "std E exact / std E composition: " + ", ".join(ratios) + "."]
     flow, cost = result["flow_seconds"], result["step_cost"]
     lines += [
         "",
