@@ -508,7 +508,9 @@ def make_native(public_name: str, args: tuple, kwargs: dict[str, Any]) -> Any:
         if kwargs.pop("bodies", None) is not None:
             raise ValueError("give the rigid groups as groups=...: bodies= is a deprecated name of the Python backend")
         return native_classes()[0](*args, **kwargs)
-    if resolve_backend(backend) == "python":
+    rotation = kwargs.pop("rotation", "composition")
+    options = None if rotation == "composition" else {"rotation": rotation}
+    if resolve_backend(backend, method_options=options) == "python":
         return None
     index = {"AxisLangevinIntegrator": 1, "AxisCSVRIntegrator": 2}[public_name]
     return native_classes()[index](*args, **kwargs)

@@ -5,8 +5,9 @@ Adams predictor-corrector, :mod:`~omm_axes.core.schemes.predictor_corrector`), `
 symplectic scheme of :mod:`~omm_axes.core.splitting`; with the option ``thermostat`` its
 Langevin or stochastic-velocity-rescaling form of :mod:`~omm_axes.core.thermostats`; with the option
 ``constraints`` (:class:`~omm_axes.core.constraints.BondConstraints` between point bodies) the flexible
-molecules by RATTLE in the same step, :mod:`~omm_axes.core.schemes.hybrid`), ``rk5`` and ``rk4``
-(:mod:`~omm_axes.core.schemes.runge_kutta`). Every scheme satisfies the :class:`Scheme` protocol
+molecules by RATTLE in the same step, :mod:`~omm_axes.core.schemes.hybrid`; with the option
+``rotation="exact"`` the exact free-rotor flow of :mod:`~omm_axes.core.rotor` in place of the composition),
+``rk5`` and ``rk4`` (:mod:`~omm_axes.core.schemes.runge_kutta`). Every scheme satisfies the :class:`Scheme` protocol
 (:mod:`~omm_axes.core.schemes.protocol`); the derivation of the predictor-correctors is in their
 module's docstring.
 """
@@ -20,6 +21,7 @@ from typing import Any, Protocol
 from omm_axes.core.checkpoint import HistoryLayout
 from omm_axes.core.constraints import BondConstraints
 from omm_axes.core.schemes.hybrid import HybridSplittingScheme
+from omm_axes.core.rotor import check_rotation
 from omm_axes.core.schemes.predictor_corrector import (
     GEAR_SECOND_ORDER,
     AdamsPredictorCorrector,
@@ -144,23 +146,28 @@ class _SplittingMethod:
         thermostat: Thermostat | None = None,
         constraints: BondConstraints | None = None,
         constraint_reference: str | None = None,
+        rotation: str = "composition",
         **options: Any,
     ) -> SplittingScheme:
         unknown = set(options) - {"start_timestep", "start_steps"}
         if unknown:
             raise TypeError(
-                "the splitting scheme takes no options but a thermostat and constraints, "
+                "the splitting scheme takes no options but a thermostat, constraints and a rotation, "
                 f"got {', '.join(sorted(unknown))}"
             )
         if system is None:
             raise ValueError("the splitting scheme integrates a form's bodies: build it with system=<Lagrangian form>")
         if constraints is not None and constraints.n_constraints:
+            if check_rotation(rotation) != "composition":
+                raise ValueError(
+                    f"rotation={rotation!r} is not available with flexible molecules: use rotation='composition'"
+                )
             if constraint_reference is not None:  # RATTLE's bonds or the drifted ones (a measurement)
                 constraints = dataclasses.replace(constraints, reference=constraint_reference)
             return HybridSplittingScheme(timestep, system, constraints, thermostat)
         if thermostat is not None:
-            return ThermostattedSplittingScheme(timestep, system, thermostat)
-        return SplittingScheme(timestep, system)
+            return ThermostattedSplittingScheme(timestep, system, thermostat, rotation)
+        return SplittingScheme(timestep, system, rotation)
 
     def history_layout(self, timestep: float, **options: Any) -> HistoryLayout:
         unknown = set(options) - {
@@ -170,12 +177,15 @@ class _SplittingMethod:
             "thermostat",
             "constraints",
             "constraint_reference",
+            "rotation",
         }
         if unknown:
             raise TypeError(
-                "the splitting scheme takes no options but a thermostat and constraints, "
+                "the splitting scheme takes no options but a thermostat, constraints and a rotation, "
                 f"got {', '.join(sorted(unknown))}"
             )
+        if "rotation" in options:
+            check_rotation(options["rotation"])
         constraints = options.get("constraints")
         if constraints is not None and not isinstance(constraints, BondConstraints):
             raise TypeError(f"constraints must be a BondConstraints, got {constraints!r}")
