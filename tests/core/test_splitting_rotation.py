@@ -145,5 +145,5 @@ def test_rotation_option_is_checked():
     body = RigidBody.from_sites(*BODY_SITES["spatial"][:2])
     with pytest.raises(ValueError, match="unknown rotation 'elliptic'; choose one of: composition, exact"):
         AxisDynamics([body], None, method="splitting", method_options={"rotation": "elliptic"})
-    with pytest.raises(TypeError, match="takes no options but a thermostat and a rotation"):
+    with pytest.raises(TypeError, match="takes no options but a thermostat, constraints and a rotation"):
         AxisDynamics([body], None, method="splitting", method_options={"order": 3})
