@@ -231,7 +231,8 @@ def test_rattle_projection_agrees_with_openmm_ccma_after_a_drift(vacuum):
 
 def _ordinary_script(peptide, integrator, folder, platform=CPU):
     """An ordinary OpenMM script: minimize, report, checkpoint, run for clock time, save and load a state."""
-    simulation = app.Simulation(peptide.topology, peptide.system, integrator, platform)
+    # One thread: OpenMM's CPU force sums are then the same on every call, so a repeat is exact.
+    simulation = app.Simulation(peptide.topology, peptide.system, integrator, platform, {"Threads": "1"})
     simulation.context.setPositions(peptide.positions)
     simulation.minimizeEnergy(maxIterations=50)
     simulation.context.setVelocitiesToTemperature(300 * unit.kelvin, 11)
