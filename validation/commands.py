@@ -161,7 +161,8 @@ def validate_peptide(commands) -> None:
         help="alanine dipeptide (amber14, HBonds): RATTLE beside rigid water, NVE and NVT against OpenMM",
     )
     part.add_arguments(parser, output=Path("."))  # --quick, --output
-    parser.set_defaults(handler=partial(_run_part, "peptide", ("vacuum_only", "vacuum_ps", "reference_ps")))
+    options = ("vacuum_only", "vacuum_ps", "reference_ps", "solvated_only", "solvated_ps", "nvt_start_ps")
+    parser.set_defaults(handler=partial(_run_part, "peptide", options))
 
 
 def _part(

@@ -388,11 +388,11 @@ def _header(settings: Settings) -> dict[str, Any]:
     }
 
 
-def run_vacuum(settings: Settings) -> dict[str, Any]:
-    """The vacuum NVT part alone (the flexible path without any rigid body)."""
+def run_nvt(settings: Settings, solvents: tuple[str, ...]) -> dict[str, Any]:
+    """The NVT part alone for ``solvents`` (vacuum: the flexible path without any rigid body)."""
     began = time.perf_counter()
     report = _header(settings)
-    report["nvt"] = nvt(settings, solvents=("vacuum",))
+    report["nvt"] = nvt(settings, solvents=solvents)
     report["seconds"] = time.perf_counter() - began
     return report
 
@@ -522,18 +522,30 @@ def write(
     vacuum_only: bool = False,
     vacuum_ps: float | None = None,
     reference_ps: float | None = None,
+    solvated_only: bool = False,
+    solvated_ps: float | None = None,
+    nvt_start_ps: float | None = None,
 ) -> int:
     """Run and write peptide.json and peptide.md (peptide_quick.* with ``quick``) into ``output``; returns 0.
 
     ``vacuum_only``: the vacuum NVT part alone (its lengths ``vacuum_ps``, ``reference_ps``), into peptide_vacuum.*.
     """
     settings = QUICK if quick else Settings()
-    changes = {"vacuum_ps": vacuum_ps, "reference_ps": reference_ps}
+    changes = {
+        "vacuum_ps": vacuum_ps,
+        "reference_ps": reference_ps,
+        "solvated_ps": solvated_ps,
+        "nvt_start_ps": nvt_start_ps,
+    }
     settings = dataclasses.replace(settings, **{key: value for key, value in changes.items() if value is not None})
-    report = run_vacuum(settings) if vacuum_only else run(settings)
+    if vacuum_only or solvated_only:
+        report = run_nvt(settings, ("vacuum",) if vacuum_only else ("tip3p",))
+        stem = "peptide_vacuum" if vacuum_only else "peptide_solvated"
+    else:
+        report, stem = run(settings), "peptide"
     report["quick"] = quick
     output.mkdir(parents=True, exist_ok=True)
-    name = ("peptide_vacuum" if vacuum_only else "peptide") + ("_quick" if quick else "")
+    name = stem + ("_quick" if quick else "")
     (output / f"{name}.json").write_text(json.dumps(report, indent=2))
     page = markdown(report)
     (output / f"{name}.md").write_text(page)
@@ -550,13 +562,27 @@ def add_arguments(parser: argparse.ArgumentParser, output: Path = RESULTS) -> No
     )
     parser.add_argument("--vacuum-ps", type=float, help="vacuum NVT of AxisLangevinIntegrator, ps (default 60)")
     parser.add_argument("--reference-ps", type=float, help="vacuum NVT of LangevinMiddleIntegrator, ps (default 600)")
+    parser.add_argument(
+        "--solvated-only", action="store_true", help="only the solvated NVT comparison, into peptide_solvated.*"
+    )
+    parser.add_argument("--solvated-ps", type=float, help="solvated NVT per integrator, ps (default 4)")
+    parser.add_argument("--nvt-start-ps", type=float, help="OpenMM Langevin before every comparison, ps (default 5)")
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="Alanine dipeptide through the hybrid step, against OpenMM.")
     add_arguments(parser)
     args = parser.parse_args(argv)
-    return write(args.output, args.quick, args.vacuum_only, args.vacuum_ps, args.reference_ps)
+    return write(
+        args.output,
+        args.quick,
+        args.vacuum_only,
+        args.vacuum_ps,
+        args.reference_ps,
+        args.solvated_only,
+        args.solvated_ps,
+        args.nvt_start_ps,
+    )
 
 
 if __name__ == "__main__":
