@@ -29,9 +29,11 @@ c. **NVT 300 K**: ``AxisLangevinIntegrator`` against ``LangevinMiddleIntegrator`
    every figure of the two integrators within 2 combined block errors (and the temperatures
    within 2 errors of 300 K).
 
-Usage: omm-axes validate-peptide [--quick] [--output DIR] (or python validation/peptide.py).
+Usage: omm-axes validate-peptide [--quick] [--output DIR] (or python validation/peptide.py);
+``--vacuum-only [--vacuum-ps T --reference-ps T]`` and ``--solvated-only [--solvated-ps T
+--nvt-start-ps T]`` run one NVT comparison alone, longer (peptide_vacuum.*, peptide_solvated.*).
 The quick form runs every part for a few hundred steps (a minute); the figures in
-validation/results/peptide.md come from the full form, whose run lengths it states.
+validation/results/ come from the full forms, whose command lines and run lengths they state.
 """
 
 from __future__ import annotations
