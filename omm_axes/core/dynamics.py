@@ -651,7 +651,7 @@ class AxisDynamics:
     @property
     def reports_half_step(self) -> bool:
         """Whether the scheme reports half-step velocities (:mod:`omm_axes.core.schemes.thermostatted`, eq. (1))."""
-        return callable(getattr(self._method, "half_step_velocities", None))
+        return bool(getattr(self._method, "reports_half_step", False))
 
     def reported_velocities(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(R-dot (n_bodies, 3) nm/ps, u_k-dot (n_bodies, 3, 3) 1/ps) that the dynamics reports.
@@ -660,10 +660,9 @@ class AxisDynamics:
         splitting (from the forces at the stored positions, which the scheme keeps: evaluated once if it
         has none yet), the stored state's velocities for every other scheme. The stored state is not changed.
         """
-        half_step = getattr(self._method, "half_step_velocities", None)
-        if half_step is None:
+        if not self.reports_half_step:
             return self.form.velocities(self._y)
-        return half_step(self._y)
+        return self._method.half_step_velocities(self._y)
 
     def reported_site_velocities(self) -> NDArray[np.float64]:
         """Site velocities v_i = R-dot + sum_k x_ik u_k-dot of :meth:`reported_velocities`, (n_sites, 3), nm/ps."""
@@ -689,7 +688,7 @@ class AxisDynamics:
         (one force evaluation if the scheme has no forces yet, which its next step then uses).
         Positions, time and step count are kept.
         """
-        take = getattr(self._method, "take_half_step_velocities", None)
+        take = self._method.take_half_step_velocities if self.reports_half_step else None
         if take is None:
             raise ValueError(f"the {self.method} scheme reports the velocities of its state, not half-step ones")
         y = self._y.copy()

@@ -212,3 +212,54 @@ def test_thermostatted_hybrid_keeps_the_constraints_and_samples_the_tangent_temp
     # Samples 20 steps (0.1 friction times) apart are nearly independent: the mean of 60 has a relative
     # standard error sqrt(2 / dof / 60) = 1 %; 4 % is four of them.
     assert np.mean(kinetic) == pytest.approx(expected, rel=0.04)
+
+
+def test_thermostatted_hybrid_reports_the_half_step_momenta_at_the_bath_temperature():
+    """Constrained dimers whose sites are tied to one anchor by springs k_i = m_i omega^2, under Langevin.
+
+    The centre of mass of each dimer is then a harmonic oscillator of frequency omega, and the spring
+    forces on the relative motion point along the bond, where the constraint takes them up: the
+    rotation is free. BAOAB samples the oscillator's half-step momenta from the Maxwell
+    distribution, while its step-boundary momenta have <P^2> = M kT (1 - (omega h)^2 / 4)
+    (Leimkuhler & Matthews 2013); the free rotation is the same in both. At omega h = 1 the
+    boundary kinetic energy is (3 * 3/4 + 2) / 5 = 0.85 of the bath's, the half-step one all of it.
+    """
+    from omm_axes.core.thermostats import LangevinThermostat
+
+    n, h, omega, bond = 400, 0.002, 500.0, 0.1
+    masses = np.tile([12.0, 1.008], n)
+    rng = np.random.default_rng(3)
+    anchors = np.repeat(rng.uniform(0.0, 5.0, size=(n, 3)), 2, axis=0)
+    direction = rng.normal(size=(n, 3))
+    direction /= np.linalg.norm(direction, axis=1)[:, None]
+    sites = anchors.copy()
+    sites[1::2] += bond * direction
+    pairs = np.arange(2 * n).reshape(n, 2)
+    constraints = BondConstraints(pairs, np.full(n, bond), masses, 1e-12)
+    springs = masses[:, None] * omega**2
+
+    def forces(x):
+        return 0.5 * float(np.sum(springs * (x - anchors) ** 2)), -springs * (x - anchors)
+
+    dynamics = AxisDynamics(
+        [RigidBody.point_mass(m) for m in masses],
+        forces,
+        method="splitting",
+        timestep=h,
+        method_options={"constraints": constraints, "thermostat": LangevinThermostat(300.0, 10.0, seed=11)},
+    )
+    dynamics.set_site_state(sites, np.zeros_like(sites))
+    assert dynamics.reports_half_step
+    dynamics.step(3000)
+    half, boundary = [], []
+    for _ in range(100):
+        dynamics.step(30)
+        half.append(dynamics.reported_kinetic_energies()["kinetic"])
+        boundary.append(dynamics.kinetic_energies()["kinetic"])
+    x = dynamics.site_positions()
+    assert constraints.velocity_deviation(x, dynamics.reported_site_velocities()) < 1e-9
+    bath = 0.5 * (5 * n) * 0.0083144626 * 300.0
+    # 100 samples 30 steps (0.6 friction times) apart, 2000 degrees of freedom: the relative standard error
+    # of each mean is about sqrt(2 / 2000 / 100) = 0.3 %; 1.5 % is five of them.
+    assert np.mean(half) == pytest.approx(bath, rel=0.015)
+    assert np.mean(boundary) == pytest.approx(0.85 * bath, rel=0.015)

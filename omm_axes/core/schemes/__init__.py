@@ -20,8 +20,8 @@ from typing import Any, Protocol
 
 from omm_axes.core.checkpoint import HistoryLayout
 from omm_axes.core.constraints import BondConstraints
-from omm_axes.core.schemes.hybrid import HybridSplittingScheme
 from omm_axes.core.rotor import check_rotation
+from omm_axes.core.schemes.hybrid import HybridSplittingScheme
 from omm_axes.core.schemes.predictor_corrector import (
     GEAR_SECOND_ORDER,
     AdamsPredictorCorrector,

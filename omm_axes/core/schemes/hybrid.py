@@ -38,13 +38,14 @@ from numpy.typing import NDArray
 from omm_axes.core import splitting as sp
 from omm_axes.core.constraints import BondConstraints
 from omm_axes.core.schemes.protocol import Derivative
-from omm_axes.core.schemes.splitting import SplittingScheme, SplittingSystem
+from omm_axes.core.schemes.splitting import SplittingSystem
+from omm_axes.core.schemes.thermostatted import HalfStepVelocities
 from omm_axes.core.thermostats import Thermostat
 
 __all__ = ["HybridSplittingScheme"]
 
 
-class HybridSplittingScheme(SplittingScheme):
+class HybridSplittingScheme(HalfStepVelocities):
     """(1) or, with a thermostat, (2); one force evaluation per step.
 
     Parameters
@@ -79,6 +80,15 @@ class HybridSplittingScheme(SplittingScheme):
         self.constraints = full.subset(self.particles)
         self.thermostat = thermostat
         self._step_number: int | None = None
+
+    @property
+    def reports_half_step(self) -> bool:  # type: ignore[override]
+        """With a thermostat, the half-step momenta of (2) projected as its last P leaves them (LangevinMiddle's
+        convention); in NVE (1) the state's."""
+        return self.thermostat is not None
+
+    def _project_momenta(self, centers: NDArray, momenta: NDArray) -> NDArray[np.float64]:
+        return self._project(centers, momenta)
 
     def begin_step(self, step_number: int) -> None:
         """The number of the step the next :meth:`advance` takes (the counter of a thermostat's draws)."""

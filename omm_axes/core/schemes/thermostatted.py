@@ -40,10 +40,117 @@ from omm_axes.core.schemes.splitting import SplittingScheme, SplittingSystem
 from omm_axes.core.thermostats import Thermostat, thermostatted_step
 from omm_axes.core.vectors import cross
 
-__all__ = ["ThermostattedSplittingScheme"]
+__all__ = ["HalfStepVelocities", "ThermostattedSplittingScheme"]
 
 
-class ThermostattedSplittingScheme(SplittingScheme):
+class HalfStepVelocities(SplittingScheme):
+    """The half-step momenta (1) of a splitting step that ends in B(h/2): reported, and taken in.
+
+    A scheme whose momenta are constrained after that kick (:mod:`~omm_axes.core.schemes.hybrid`)
+    overrides :meth:`_project_momenta`, so that the reported and the restored momenta lie on the
+    constraints' tangent space as the step's own do.
+    """
+
+    #: Whether the velocities this scheme reports are the half-step ones (1).
+    reports_half_step = True
+
+    def _project_momenta(self, centers: NDArray, momenta: NDArray) -> NDArray[np.float64]:
+        """The momenta as a step leaves them after its last kick (unconstrained here)."""
+        return momenta
+
+    def _install_row(self, state: sp.SplittingState) -> None:
+        """Keep ``state``'s forces and angular momenta as the history row (space frame for linear bodies)."""
+        angular = state.body_angular_momenta
+        if self._linear.any():
+            angular = angular.copy()
+            angular[self._linear] = sp.space_angular_momenta(state.axes[self._linear], angular[self._linear])
+        self._row = self.system.pack(state.center_forces, angular, state.axis_forces, np.zeros_like(state.axis_forces))
+
+    def _check_between_steps(self, what: str) -> None:
+        if self._raw is not None or self._pending_row is not None:
+            raise RuntimeError(f"{what} between advance() and accept(): call it between steps")
+
+    def _boundary_state(self, y: NDArray[np.float64]) -> sp.SplittingState:
+        """The state at y with the forces at its positions; without a row they are evaluated once and kept."""
+        state = self._state(y)
+        if self._row is None:
+            self._install_row(state)
+        return state
+
+    def half_step_momenta(self, y: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """P' and L'_k of (1) at the state ``y`` of a step boundary.
+
+        Returns
+        -------
+        center_momenta, body_angular_momenta : ndarray, shape=(n_bodies, 3)
+            P' (dalton nm/ps) and L'_k (dalton nm^2/ps, in the frame of the axes the step uses: for a
+            linear body the frame completed from u_1, :meth:`_state`).
+        """
+        self._check_between_steps("half_step_momenta()")
+        state = self._boundary_state(y)
+        momenta, angular = sp.kick(
+            state.center_momenta,
+            state.body_angular_momenta,
+            state.axes,
+            state.center_forces,
+            state.axis_forces,
+            self.bodies,
+            -0.5 * self.timestep,
+        )
+        return self._project_momenta(state.centers, momenta), angular
+
+    def half_step_velocities(self, y: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """R-dot' = P' / m (n_bodies, 3) nm/ps and u_k-dot' = omega' x u_k (n_bodies, 3, 3) 1/ps of (1), y's axes."""
+        momenta, angular = self.half_step_momenta(y)
+        return momenta / self.bodies.masses[:, None], self._axes_velocity(y, angular)
+
+    def _axes_velocity(self, y: NDArray[np.float64], body_angular_momenta: NDArray) -> NDArray[np.float64]:
+        """omega x u_k for every row of y's axes, omega = sum_j (L_j / I_j) u_j in the frame of :meth:`_state`."""
+        frames = self._frames(self.system.unpack(y)[2])
+        inertia = self.bodies.moments_of_inertia
+        omega_body = np.divide(
+            body_angular_momenta, inertia, out=np.zeros_like(body_angular_momenta), where=inertia > 0
+        )
+        omega = np.einsum("bj,bjd->bd", omega_body, frames)
+        _, _, axes, _ = self.system.unpack(y)
+        return cross(omega[:, None, :], axes)
+
+    def _set_boundary(
+        self, y: NDArray[np.float64], state: sp.SplittingState, momenta: NDArray, angular: NDArray
+    ) -> None:
+        """Write the boundary momenta (P, L_k) into y's velocities and the row, with ``state``'s forces."""
+        _, center_velocities, _, axes_velocity = self.system.unpack(y)
+        center_velocities[...] = momenta / self.bodies.masses[:, None]
+        axes_velocity[...] = self._axes_velocity(y, angular)
+        self._install_row(
+            sp.SplittingState(state.centers, momenta, state.axes, angular, state.center_forces, state.axis_forces)
+        )
+
+    def take_half_step_velocities(self, y: NDArray[np.float64]) -> None:
+        """Read y's velocities as the half-step ones (1) and turn them, in place, into the boundary's.
+
+        The forces at y's positions are those of the row, or evaluated once (and kept) without one.
+        """
+        self._check_between_steps("take_half_step_velocities()")
+        _, center_velocities, _, axes_velocity = self.system.unpack(y)
+        frames = self._frames(self.system.unpack(y)[2])
+        momenta = center_velocities * self.bodies.masses[:, None]
+        angular = sp.angular_momenta_from_velocities(frames, axes_velocity, self.bodies.lambdas)
+        if self._row is None:
+            state = self._state(y)
+        else:
+            row_state = self._state(y)
+            state = sp.SplittingState(
+                row_state.centers, momenta, row_state.axes, angular, row_state.center_forces, row_state.axis_forces
+            )
+        momenta, angular = sp.kick(
+            momenta, angular, state.axes, state.center_forces, state.axis_forces, self.bodies, 0.5 * self.timestep
+        )
+        momenta = self._project_momenta(state.centers, momenta)
+        self._set_boundary(y, state, momenta, angular)
+
+
+class ThermostattedSplittingScheme(HalfStepVelocities):
     """B(h/2) A(h/2) O(h) A(h/2) B(h/2) with the O of ``thermostat``; one force evaluation per step.
 
     Parameters
@@ -123,94 +230,3 @@ class ThermostattedSplittingScheme(SplittingScheme):
         center_forces, axis_forces = self.system.generalized_forces(centers, axes)
         momenta, angular = sp.kick(momenta, angular, axes, center_forces, axis_forces, bodies, half)
         return sp.SplittingState(centers, momenta, axes, angular, center_forces, axis_forces)
-
-    # -- half-step momenta (module docstring, eq. (1)) -------------------------------------------
-
-    def _install_row(self, state: sp.SplittingState) -> None:
-        """Keep ``state``'s forces and angular momenta as the history row (space frame for linear bodies)."""
-        angular = state.body_angular_momenta
-        if self._linear.any():
-            angular = angular.copy()
-            angular[self._linear] = sp.space_angular_momenta(state.axes[self._linear], angular[self._linear])
-        self._row = self.system.pack(state.center_forces, angular, state.axis_forces, np.zeros_like(state.axis_forces))
-
-    def _check_between_steps(self, what: str) -> None:
-        if self._raw is not None or self._pending_row is not None:
-            raise RuntimeError(f"{what} between advance() and accept(): call it between steps")
-
-    def _boundary_state(self, y: NDArray[np.float64]) -> sp.SplittingState:
-        """The state at y with the forces at its positions; without a row they are evaluated once and kept."""
-        state = self._state(y)
-        if self._row is None:
-            self._install_row(state)
-        return state
-
-    def half_step_momenta(self, y: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """P' and L'_k of (1) at the state ``y`` of a step boundary.
-
-        Returns
-        -------
-        center_momenta, body_angular_momenta : ndarray, shape=(n_bodies, 3)
-            P' (dalton nm/ps) and L'_k (dalton nm^2/ps, in the frame of the axes the step uses: for a
-            linear body the frame completed from u_1, :meth:`_state`).
-        """
-        self._check_between_steps("half_step_momenta()")
-        state = self._boundary_state(y)
-        return sp.kick(
-            state.center_momenta,
-            state.body_angular_momenta,
-            state.axes,
-            state.center_forces,
-            state.axis_forces,
-            self.bodies,
-            -0.5 * self.timestep,
-        )
-
-    def half_step_velocities(self, y: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """R-dot' = P' / m (n_bodies, 3) nm/ps and u_k-dot' = omega' x u_k (n_bodies, 3, 3) 1/ps of (1), y's axes."""
-        momenta, angular = self.half_step_momenta(y)
-        return momenta / self.bodies.masses[:, None], self._axes_velocity(y, angular)
-
-    def _axes_velocity(self, y: NDArray[np.float64], body_angular_momenta: NDArray) -> NDArray[np.float64]:
-        """omega x u_k for every row of y's axes, omega = sum_j (L_j / I_j) u_j in the frame of :meth:`_state`."""
-        frames = self._frames(self.system.unpack(y)[2])
-        inertia = self.bodies.moments_of_inertia
-        omega_body = np.divide(
-            body_angular_momenta, inertia, out=np.zeros_like(body_angular_momenta), where=inertia > 0
-        )
-        omega = np.einsum("bj,bjd->bd", omega_body, frames)
-        _, _, axes, _ = self.system.unpack(y)
-        return cross(omega[:, None, :], axes)
-
-    def _set_boundary(
-        self, y: NDArray[np.float64], state: sp.SplittingState, momenta: NDArray, angular: NDArray
-    ) -> None:
-        """Write the boundary momenta (P, L_k) into y's velocities and the row, with ``state``'s forces."""
-        _, center_velocities, _, axes_velocity = self.system.unpack(y)
-        center_velocities[...] = momenta / self.bodies.masses[:, None]
-        axes_velocity[...] = self._axes_velocity(y, angular)
-        self._install_row(
-            sp.SplittingState(state.centers, momenta, state.axes, angular, state.center_forces, state.axis_forces)
-        )
-
-    def take_half_step_velocities(self, y: NDArray[np.float64]) -> None:
-        """Read y's velocities as the half-step ones (1) and turn them, in place, into the boundary's.
-
-        The forces at y's positions are those of the row, or evaluated once (and kept) without one.
-        """
-        self._check_between_steps("take_half_step_velocities()")
-        _, center_velocities, _, axes_velocity = self.system.unpack(y)
-        frames = self._frames(self.system.unpack(y)[2])
-        momenta = center_velocities * self.bodies.masses[:, None]
-        angular = sp.angular_momenta_from_velocities(frames, axes_velocity, self.bodies.lambdas)
-        if self._row is None:
-            state = self._state(y)
-        else:
-            row_state = self._state(y)
-            state = sp.SplittingState(
-                row_state.centers, momenta, row_state.axes, angular, row_state.center_forces, row_state.axis_forces
-            )
-        momenta, angular = sp.kick(
-            momenta, angular, state.axes, state.center_forces, state.axis_forces, self.bodies, 0.5 * self.timestep
-        )
-        self._set_boundary(y, state, momenta, angular)
