@@ -172,7 +172,9 @@ def test_half_step_temperatures_of_tip4pew_are_the_bath_temperature(water64, tim
     # every step.
     means, errors = _half_step_temperatures(water64, timestep, 10.0, 0.5, 2.0, seed=13)
     assert np.all(np.abs(means[:2] - 300) < 3.5 * errors[:2] + 1.0), (means, errors)
-    assert np.all(errors[:2] < 10.0)
+    # The block error itself scatters: from 10 blocks its relative standard error is 1 / sqrt(2 * 9) = 24 %,
+    # so a true 4-6 K reads up to 6 K x (1 + 3 x 0.24) = 10.3 K; 12 K still catches a run far noisier than that.
+    assert np.all(errors[:2] < 12.0)
     if timestep == 0.006:
         assert abs(means[2] - 300) > 3.5 * errors[2] + 1.0
 
