@@ -221,8 +221,9 @@ class AxisIntegrator(openmm.CustomIntegrator, metaclass=_Backends):
     backend : {"auto", "native", "python"}
         ``"native"``: the compiled OpenMM plugin steps inside OpenMM (:mod:`omm_axes.openmm.native`;
         method ``"splitting"``, Lagrangian form); ``"python"``: this CustomIntegrator driven from Python;
-        ``"auto"``: native when the plugin is built and has the method. Not given: ``$OMM_AXES_BACKEND``,
-        else ``"auto"``.
+        ``"auto"``: the Python backend for now (the native one does not yet hold flexible constraint
+        clusters, and the System is not known when the integrator is made). Not given:
+        ``$OMM_AXES_BACKEND``, else ``"auto"``.
 
     Examples
     --------

@@ -1,8 +1,8 @@
 """The native backend: the axis integrators of the C++ OpenMM plugin (``native/``) behind the package's API.
 
 ``omm_axes.AxisIntegrator(..., backend="auto" | "native" | "python")`` and its thermostatted siblings
-return one of the classes here when the native backend is chosen (``"auto"``: when the plugin is built
-and the settings are ones it implements). Each is the SWIG class of the plugin (an ``openmm.Integrator``
+return one of the classes here when the native backend is chosen (``backend="native"``; ``"auto"`` takes
+the Python backend for now, see :data:`AUTO_METHODS`). Each is the SWIG class of the plugin (an ``openmm.Integrator``
 stepped by OpenMM's own C++ ``step``) with the package's Python API on top; ``isinstance(x,
 omm_axes.AxisIntegrator)`` holds for both backends.
 
@@ -54,10 +54,13 @@ __all__ = [
 BACKENDS = ("auto", "native", "python")
 #: The schemes the plugin implements (the others: backend="python").
 NATIVE_METHODS = ("splitting", "paper")
-#: The schemes ``backend="auto"`` takes natively. The paper scheme, the default method, runs natively when
-#: asked for (``backend="native"``); "auto" keeps it on the Python backend for now, whose engine
-#: (``integrator.dynamics``) the run engine, the validation and the paper scheme's tests read.
-AUTO_METHODS = ("splitting",)
+#: The schemes ``backend="auto"`` takes natively: none for now. "auto" takes the native backend only where
+#: it has every feature the Python one has for the settings, and the integrator is made before its System
+#: is known: the native backend does not yet hold flexible constraint clusters (HBonds methyls, which the
+#: Python backend moves by RATTLE inside the splitting step), so any System might need the Python backend.
+#: The splitting, the paper scheme and the thermostats run natively when asked for (``backend="native"``),
+#: on Systems whose constraint clusters are all rigid bodies.
+AUTO_METHODS: tuple[str, ...] = ()
 
 #: The backend of integrators made without ``backend=``: ``$OMM_AXES_BACKEND``, else "auto".
 DEFAULT_BACKEND = os.environ.get("OMM_AXES_BACKEND", "auto")
@@ -224,6 +227,15 @@ class _NativeAxes:
         state = context.getState(getPositions=True)
         positions = state.getPositions(asNumpy=True).value_in_unit(unit.nanometer)
         found = bodies_from_system(context.getSystem(), np.asarray(positions), self._groups)
+        if found.n_flexible_constraints:
+            from omm_axes.openmm.system import describe_particles
+
+            flexible = describe_particles(found.flexible_particles)
+            raise ValueError(
+                f"the native backend has no flexible constraint clusters, and {flexible} "
+                f"are held by {found.n_flexible_constraints} constraints that do not make them rigid: "
+                "make the integrator with backend='python'"
+            )
         bodies = found.bodies
         counts = np.array([body.n_sites for body in bodies])
         site_start = np.concatenate([[0], np.cumsum(counts)]).astype(float)

@@ -280,9 +280,13 @@ def test_backend_choice_is_checked_and_explained_in_one_line():
         assert "\n" not in str(raised.value)
     with pytest.raises(ValueError, match="backend='python'"):
         resolve_backend("native", "paper", "lagrangian", correction="exact")
-    # auto takes the plugin for the splitting (when built), and Python for the paper scheme (native when asked).
-    assert resolve_backend("auto", "paper") == "python"
-    assert resolve_backend("auto", "splitting") == ("native" if AVAILABLE else "python")
+    # auto takes the Python backend while the native one lacks a feature of it (flexible constraint clusters,
+    # which no integrator can see before its System); the plugin runs when asked for.
+    for method in ("paper", "splitting"):
+        assert resolve_backend("auto", method) == "python"
+    for name in ("AxisIntegrator", "AxisLangevinIntegrator", "AxisCSVRIntegrator"):
+        args = (0.002, "splitting") if name == "AxisIntegrator" else (300, 1.0, 0.002)
+        assert getattr(omm_axes, name)(*args).backend == "python"
     python = omm_axes.AxisIntegrator(0.002, "splitting", backend="python")
     assert isinstance(python, omm_axes.AxisIntegrator) and isinstance(python, openmm.CustomIntegrator)
 
@@ -297,7 +301,7 @@ def test_isinstance_holds_for_both_backends_and_numba_is_not_imported_on_the_nat
         "from omm_axes.models.propane import build_propane\n"
         "box = build_propane(cells=1, temperature=300.0, seed=0)\n"
         "system, topology, positions = box.to_openmm(cutoff=0.4, switch_distance=None)\n"
-        "integrator = omm_axes.AxisIntegrator(0.002, 'splitting')\n"
+        "integrator = omm_axes.AxisIntegrator(0.002, 'splitting', backend='native')\n"
         "context = openmm.Context(system, integrator, openmm.Platform.getPlatformByName('Reference'))\n"
         "context.setPositions(positions)\n"
         "integrator.step(5)\n"
@@ -325,3 +329,38 @@ def test_native_takes_up_states_set_between_steps(remover):
     context.setPositions(positions + np.array([0.05, 0.0, 0.0]))
     integrator.step(1)
     assert np.abs(_sites(context)[0] - positions - np.array([0.05, 0.0, 0.0])).max() < 1e-3
+
+
+def _methyl_star() -> tuple[openmm.System, np.ndarray]:
+    """A CH3-like star: one carbon held to three hydrogens by three constraints (12 - 3 = 9 degrees of freedom,
+    not the 6 of a rigid body: a flexible cluster), beside a rigid three-site water."""
+    system = openmm.System()
+    for mass in (12.0, 1.008, 1.008, 1.008, 16.0, 1.008, 1.008):
+        system.addParticle(mass)
+    star = np.array([[0.0, 0, 0], [0.109, 0, 0], [-0.036, 0.103, 0], [-0.036, -0.051, 0.089]])
+    for k in (1, 2, 3):
+        system.addConstraint(0, k, float(np.linalg.norm(star[k])))
+    water = np.array([[0.0, 0, 0], [0.09572, 0, 0], [-0.0240, 0.0927, 0]]) + 0.5
+    for i, j in ((4, 5), (4, 6), (5, 6)):
+        system.addConstraint(i, j, float(np.linalg.norm(water[i - 4] - water[j - 4])))
+    return system, np.concatenate([star, water])
+
+
+@needs_native
+@pytest.mark.parametrize("name", ["AxisIntegrator", "AxisLangevinIntegrator", "AxisCSVRIntegrator"])
+def test_native_refuses_flexible_constraint_clusters_in_one_line(name):
+    system, positions = _methyl_star()
+    args = (0.001, "splitting") if name == "AxisIntegrator" else (300, 1.0, 0.001)
+    integrator = getattr(omm_axes, name)(*args, backend="native")
+    context = openmm.Context(system, integrator, openmm.Platform.getPlatformByName("Reference"))
+    context.setPositions(positions)
+    with pytest.raises(ValueError, match=r"particles \[0, 1, 2, 3\] .* 3 constraints .* backend='python'$") as raised:
+        integrator.step(1)
+    assert "\n" not in str(raised.value)
+    assert np.array_equal(_sites(context)[0], positions)  # nothing was stepped
+    # The default backend moves it (the carbon star by RATTLE, the water as a rigid body).
+    python = getattr(omm_axes, name)(*args)
+    context = openmm.Context(system, python, openmm.Platform.getPlatformByName("Reference"))
+    context.setPositions(positions)
+    python.step(2)
+    assert python.backend == "python"
