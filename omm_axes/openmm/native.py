@@ -297,13 +297,23 @@ class _NativeAxes:
         self._bound()
         return int(self.getDegreesOfFreedom())  # type: ignore[attr-defined]
 
-    def _kinetic_parts(self) -> tuple[float, float]:
+    def _kinetic_parts(self, boundary: bool = False) -> tuple[float, float]:
+        """(translational, rotational) of the reported momenta (half-step for the thermostats) or the boundary's."""
         self._bound()
-        translational, rotational = self.getKineticEnergies()  # type: ignore[attr-defined]
+        parts = self.getKineticEnergies()  # type: ignore[attr-defined]
+        translational, rotational = parts[2:4] if boundary else parts[0:2]
         return float(translational), float(rotational)
 
+    @property
+    def reports_half_step(self) -> bool:
+        """Whether the Context holds half-step velocities (the thermostats: thermostatted.py, eq. (1))."""
+        return int(self.getThermostatKind()) != 0  # type: ignore[attr-defined]
+
     def kinetic_energies(self) -> dict[str, float]:
-        """Translational, rotational and total kinetic energy of the bodies (kJ/mol)."""
+        """Translational, rotational and total kinetic energy of the velocities in the Context (kJ/mol).
+
+        The half-step ones for the thermostatted integrators (:attr:`reports_half_step`), as on the Python backend.
+        """
         translational, rotational = self._kinetic_parts()
         return {
             "kinetic_translational": translational,
@@ -353,6 +363,13 @@ class _NativeAxes:
             result[f"temperature_{part}"] = (
                 2.0 * kinetic[f"kinetic_{part}"] / (dof * BOLTZMANN) if dof > 0 else float("nan")
             )
+        if self.reports_half_step:
+            boundary = dict(zip(counts, self._kinetic_parts(boundary=True), strict=True))
+            result["temperature_boundary"] = 2.0 * sum(boundary.values()) / (self.degrees_of_freedom * BOLTZMANN)
+            for part, dof in counts.items():
+                result[f"temperature_boundary_{part}"] = (
+                    2.0 * boundary[part] / (dof * BOLTZMANN) if dof > 0 else float("nan")
+                )
         return result
 
 

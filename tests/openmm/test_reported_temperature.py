@@ -1,7 +1,8 @@
 """What the thermostatted integrators report: half-step velocities in the Context, their temperatures, the monitor.
 
 The half-step momenta are eq. (1) of :mod:`omm_axes.core.schemes.thermostatted`; the step-size
-monitor and its threshold are in :mod:`omm_axes.openmm.thermostats`.
+monitor and its threshold are in :mod:`omm_axes.openmm.thermostats`. The tests that use only the
+public API run on both backends (the ``backend`` fixture); the monitor is the Python backend's.
 """
 
 from __future__ import annotations
@@ -46,12 +47,14 @@ def _velocities(context):
 
 
 @pytest.mark.parametrize("kind", ["langevin", "csvr"])
-def test_context_velocities_kinetic_energy_and_temperatures_are_the_half_step_ones(water30, kind):
+def test_context_velocities_kinetic_energy_and_temperatures_are_the_half_step_ones(water30, kind, backend):
     # The Context holds v' of eq. (1): OpenMM's own kinetic energy of them is the integrator's, and
     # computeSystemTemperature and diagnostics() agree with it; the boundary temperatures differ
     # (at 6 fs the rotational one by ~10 %).
     integrator = (
-        AxisLangevinIntegrator(300, 5, 0.006, seed=4) if kind == "langevin" else AxisCSVRIntegrator(300, 0.1, 0.006)
+        AxisLangevinIntegrator(300, 5, 0.006, seed=4, backend=backend)
+        if kind == "langevin"
+        else AxisCSVRIntegrator(300, 0.1, 0.006, backend=backend)
     )
     simulation = _simulation(water30, integrator, REFERENCE)
     simulation.step(30)
@@ -67,22 +70,32 @@ def test_context_velocities_kinetic_energy_and_temperatures_are_the_half_step_on
     parts += d["degrees_of_freedom_rotational"] * d["temperature_rotational"]
     assert parts / integrator.degrees_of_freedom == pytest.approx(d["temperature"])
     assert d["temperature_boundary_rotational"] < 0.97 * d["temperature_rotational"]
+    boundary = d["degrees_of_freedom_translational"] * d["temperature_boundary_translational"]
+    boundary += d["degrees_of_freedom_rotational"] * d["temperature_boundary_rotational"]
+    assert boundary / integrator.degrees_of_freedom == pytest.approx(d["temperature_boundary"])
+    if backend == "native":
+        return
     dynamics = integrator.dynamics
     np.testing.assert_allclose(_velocities(simulation.context), dynamics.reported_site_velocities(), atol=1e-12)
     assert not np.allclose(_velocities(simulation.context), dynamics.site_velocities(), atol=1e-3)
 
 
-def test_positions_and_half_step_velocities_handed_over_continue_the_run(water30):
+def test_positions_and_half_step_velocities_handed_over_continue_the_run(water30, backend):
     # Velocities handed in are taken as half-step ones: a new integrator given the first one's
     # positions and reported velocities (setPositions/setVelocities, as a State file of another
     # integrator would) continues its trajectory, to the round-off of projecting and of (1) and its
     # inverse. Taken as boundary velocities they would be off by (h/2) F / m, ~1e-2 nm/ps here.
-    first = _simulation(water30, AxisLangevinIntegrator(300, 5, 0.004, seed=9), REFERENCE)
+    first = _simulation(water30, AxisLangevinIntegrator(300, 5, 0.004, seed=9, backend=backend), REFERENCE)
     first.step(20)
     state = first.context.getState(getPositions=True, getVelocities=True)
     first.step(5)
     expected = _velocities(first.context)
-    second = _simulation(water30, AxisLangevinIntegrator(300, 5, 0.004, seed=9), REFERENCE)
+    # The plugin finds its bodies at the first step, from the positions then, and the signs of their principal
+    # axes (in whose frame the thermostat draws) follow those positions: the second takes the first's bodies.
+    twin = AxisLangevinIntegrator(300, 5, 0.004, seed=9, backend=backend)
+    if backend == "native":
+        twin = openmm.XmlSerializer.deserialize(openmm.XmlSerializer.serialize(first.integrator))
+    second = _simulation(water30, twin, REFERENCE)
     second.context.setPositions(state.getPositions())
     second.context.setVelocities(state.getVelocities())
     second.context.setStepCount(20)
@@ -90,17 +103,25 @@ def test_positions_and_half_step_velocities_handed_over_continue_the_run(water30
     np.testing.assert_allclose(_velocities(second.context), expected, rtol=0, atol=1e-7)
 
 
-def test_checkpoint_is_bit_identical_and_not_taken_for_a_foreign_state(water30, tmp_path):
+def _integrator_state(integrator) -> np.ndarray:
+    """The integrator's own state: the Python engine's y, or the plugin's body state."""
+    if integrator.backend == "python":
+        return integrator.dynamics.checkpoint().state.copy()
+    return np.concatenate([part.ravel() for part in integrator.body_state().values()])
+
+
+def test_checkpoint_is_bit_identical_and_not_taken_for_a_foreign_state(water30, tmp_path, backend):
     # The Context holds the half-step velocities the integrator wrote; saving and loading them with
     # the checkpoint continues bit for bit (on Reference), and a plain getState/step round leaves
     # the integrator's own state untouched (no projection).
-    simulation = _simulation(water30, AxisLangevinIntegrator(300, 5, 0.004, seed=2), REFERENCE)
+    simulation = _simulation(water30, AxisLangevinIntegrator(300, 5, 0.004, seed=2, backend=backend), REFERENCE)
     simulation.step(10)
     path = tmp_path / "run.chk"
     simulation.saveCheckpoint(str(path))
-    before = simulation.integrator.dynamics.checkpoint().state.copy()
+    before = _integrator_state(simulation.integrator)
+    simulation.context.getState(getPositions=True, getVelocities=True, getEnergy=True)
     simulation.integrator.prepare()  # synchronizes with the Context that holds the reported velocities
-    np.testing.assert_array_equal(simulation.integrator.dynamics.checkpoint().state, before)
+    np.testing.assert_array_equal(_integrator_state(simulation.integrator), before)
     simulation.step(10)
     expected = _velocities(simulation.context)
     simulation.loadCheckpoint(str(path))
@@ -145,9 +166,9 @@ def test_step_size_monitor_warns_once_at_8_fs_and_not_at_1_or_2_fs(water30, time
         assert not [w for w in again if issubclass(w.category, StepSizeWarning)]
 
 
-def _half_step_temperatures(box, timestep, friction, equilibration_ps, production_ps, seed):
+def _half_step_temperatures(box, timestep, friction, equilibration_ps, production_ps, seed, backend="python"):
     """Means and block errors (10 blocks) of T_trans, T_rot (half step) and T_rot (boundary), every 10 steps."""
-    integrator = AxisLangevinIntegrator(300, friction, timestep, seed=seed)
+    integrator = AxisLangevinIntegrator(300, friction, timestep, seed=seed, backend=backend)
     simulation = _simulation(box, integrator, seed=seed)
     simulation.step(int(round(equilibration_ps / timestep)))
     samples = []
@@ -162,7 +183,7 @@ def _half_step_temperatures(box, timestep, friction, equilibration_ps, productio
 
 
 @pytest.mark.parametrize("timestep", [0.002, 0.004, 0.006])
-def test_half_step_temperatures_of_tip4pew_are_the_bath_temperature(water64, timestep):
+def test_half_step_temperatures_of_tip4pew_are_the_bath_temperature(water64, timestep, backend):
     # Quick form of the target (the full one: the slow test below and validation/temperature.py):
     # 64 TIP4P-Ew waters, friction 10/ps (kinetic energies decorrelate within ~0.05 ps), 0.5 ps to
     # equilibrate from the minimized box, 2 ps sampled every 10 steps; 10 block means give the
@@ -170,7 +191,7 @@ def test_half_step_temperatures_of_tip4pew_are_the_bath_temperature(water64, tim
     # At this length the 1 K target is not testable: the bound is 3.5 sigma of each part plus 1 K.
     # At 6 fs the boundary rotational temperature, ~270 K, fails it; the half-step one must pass at
     # every step.
-    means, errors = _half_step_temperatures(water64, timestep, 10.0, 0.5, 2.0, seed=13)
+    means, errors = _half_step_temperatures(water64, timestep, 10.0, 0.5, 2.0, seed=13, backend=backend)
     assert np.all(np.abs(means[:2] - 300) < 3.5 * errors[:2] + 1.0), (means, errors)
     assert np.all(errors[:2] < 10.0)
     if timestep == 0.006:

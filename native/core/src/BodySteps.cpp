@@ -1,4 +1,5 @@
 #include "omm_axes/BodySteps.h"
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -387,12 +388,24 @@ void splittingSites(const BodyData& bodies, const BodyState& state, int body, do
 
 void splittingSiteVelocities(const BodyData& bodies, const BodyState& state, int body, double* velocities,
                              const int* index) {
+    momentumSiteVelocities(bodies, state, body, &state.momenta[3 * body], &state.angular[3 * body], velocities, index);
+}
+
+void momentumSiteVelocities(const BodyData& bodies, const BodyState& state, int body, const double* momentum,
+                            const double* angular, double* velocities, const int* index) {
     double centerVelocity[3], axesVelocity[9];
     for (int d = 0; d < 3; d++)
-        centerVelocity[d] = state.momenta[3 * body + d] / bodies.masses[body];
-    velocitiesFromAngularMomenta(&bodies.inertia[3 * body], &state.axes[9 * body], &state.angular[3 * body],
-                                 axesVelocity);
+        centerVelocity[d] = momentum[d] / bodies.masses[body];
+    velocitiesFromAngularMomenta(&bodies.inertia[3 * body], &state.axes[9 * body], angular, axesVelocity);
     siteVelocities(bodies, body, centerVelocity, axesVelocity, velocities, index);
+}
+
+void halfStepMomenta(const BodyData& bodies, const BodyState& state, int body, double halfStep, double* momentum,
+                     double* angular) {
+    std::copy_n(&state.momenta[3 * body], 3, momentum);
+    std::copy_n(&state.angular[3 * body], 3, angular);
+    kick(bodies.numAxes[body], &state.axes[9 * body], &state.centerForces[3 * body], &state.axisForces[9 * body],
+         -halfStep, momentum, angular);
 }
 
 void splittingForces(const BodyData& bodies, BodyState& state, int body, const double* siteForces, const int* index) {

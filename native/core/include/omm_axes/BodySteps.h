@@ -145,6 +145,18 @@ void splittingSites(const BodyData& bodies, const BodyState& state, int body, do
 void splittingSiteVelocities(const BodyData& bodies, const BodyState& state, int body, double* velocities,
                              const int* index);
 
+/** splittingSiteVelocities of the momenta given (P, L_j in the frame of the state's axes) at the state's axes. */
+void momentumSiteVelocities(const BodyData& bodies, const BodyState& state, int body, const double* momentum,
+                            const double* angular, double* velocities, const int* index);
+
+/**
+ * The half-step momenta of body b (thermostatted.py eq. (1), half_step_momenta): P' = P - (h/2) F_R,
+ * L'_k = L_k - (h/2) u_k.tau with the state's forces, into momentum and angular; halfStep = h/2. The
+ * state is not changed (kick of a copy).
+ */
+void halfStepMomenta(const BodyData& bodies, const BodyState& state, int body, double halfStep, double* momentum,
+                     double* angular);
+
 /** The state's generalized forces of body b from the site forces at its sites. */
 void splittingForces(const BodyData& bodies, BodyState& state, int body, const double* siteForces, const int* index);
 

@@ -93,7 +93,10 @@ public:
     int getRemovedDegreesOfFreedom() const {
         return removedDegreesOfFreedom;
     }
-    /** {translational, rotational} kinetic energy of the bodies (kJ/mol), after taking up the Context's state. */
+    /**
+     * {translational, rotational} kinetic energy of the bodies (kJ/mol) of the reported momenta (the half-step
+     * ones for the thermostats), then the same of the step boundary's, after taking up the Context's state.
+     */
     std::vector<double> getKineticEnergies();
     /** {max |u_i.u_j - delta_ij| over the dynamical axes now, its largest after any step since the start}. */
     std::vector<double> getConstraintDeviations();

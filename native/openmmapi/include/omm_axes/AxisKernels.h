@@ -26,7 +26,10 @@ public:
     virtual void synchronize(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) = 0;
     /** OpenMM says the Context's positions or velocities were set (setPositions, setState, ...). */
     virtual void contextChanged() = 0;
-    /** {translational, rotational} kinetic energy (kJ/mol) of the body state. */
+    /**
+     * {translational, rotational} kinetic energy (kJ/mol) of the momenta reported in the Context (the half-step
+     * ones of a thermostatted splitting, the state's otherwise), then {translational, rotational} of the state's.
+     */
     virtual std::vector<double> kineticEnergies(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) = 0;
     /** {max |u_i.u_j - delta_ij| of the state now, its largest after any step since the start}. */
     virtual std::vector<double> constraintDeviations(OpenMM::ContextImpl& context, const AxisIntegrator& integrator) = 0;

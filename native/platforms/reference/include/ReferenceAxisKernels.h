@@ -44,7 +44,9 @@ private:
     /** The whole state from the Context's sites (after OpenMM's constraint solver where it applies). */
     void project(OpenMM::ContextImpl& context, const AxisIntegrator& integrator);
     void writePositions(OpenMM::ContextImpl& context);
+    /** The site velocities the integrator reports: the state's, or the half-step ones (reportHalf). */
     void writeVelocities(OpenMM::ContextImpl& context);
+    void reportedSiteVelocities(int body, double* velocities, const int* index) const;
     void computeForces(OpenMM::ContextImpl& context, const AxisIntegrator& integrator);
     /** Keep what the Context now holds, to recognise at the next step what others changed. */
     void remember(OpenMM::ContextImpl& context);
@@ -79,6 +81,9 @@ private:
     double paperTimestep = 0.0;
     bool moved = false;  // synchronize took up a change: the paper scheme starts again from it
     double maxDeviation = 0.0;
+    // h/2 for the thermostatted splitting, which reports the half-step momenta P' = P - (h/2) F_R,
+    // L'_k = L_k - (h/2) u_k.tau (thermostatted.py eq. (1)) and takes velocities handed in as such; 0 otherwise.
+    double reportHalf = 0.0;
 };
 
 } // namespace OmmAxes

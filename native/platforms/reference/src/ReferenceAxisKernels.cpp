@@ -132,8 +132,18 @@ void ReferenceIntegrateAxisStepKernel::writeVelocities(ContextImpl& context) {
     const int* index = bodies.siteParticles.data();
     forEachBody(context, [&](int first, int last) {
         for (int b = first; b < last; b++)
-            splittingSiteVelocities(bodies, state, b, velocities, index);
+            reportedSiteVelocities(b, velocities, index);
     });
+}
+
+void ReferenceIntegrateAxisStepKernel::reportedSiteVelocities(int b, double* velocities, const int* index) const {
+    if (reportHalf == 0.0) {
+        splittingSiteVelocities(bodies, state, b, velocities, index);
+        return;
+    }
+    double momentum[3], angular[3];
+    halfStepMomenta(bodies, state, b, reportHalf, momentum, angular);
+    momentumSiteVelocities(bodies, state, b, momentum, angular, velocities, index);
 }
 
 void ReferenceIntegrateAxisStepKernel::computeForces(ContextImpl& context, const AxisIntegrator& integrator) {
@@ -175,6 +185,13 @@ void ReferenceIntegrateAxisStepKernel::project(ContextImpl& context, const AxisI
     // The Context shows the rigid state at once, as the Python backend writes it.
     writePositions(context);
     computeForces(context, integrator);
+    if (reportHalf != 0.0)
+        // Velocities handed in are half-step ones, as reported: the boundary's P = P' + (h/2) F_R,
+        // L_k = L'_k + (h/2) u_k.tau at these positions (take_half_step_velocities).
+        forEachBody(context, [&](int first, int last) {
+            for (int b = first; b < last; b++)
+                splittingKick(bodies, state, b, reportHalf);
+        });
     writeVelocities(context);
     remember(context);
     valid = true;
@@ -186,6 +203,7 @@ void ReferenceIntegrateAxisStepKernel::project(ContextImpl& context, const AxisI
 
 void ReferenceIntegrateAxisStepKernel::synchronize(ContextImpl& context, const AxisIntegrator& integrator) {
     takeUpBodies(integrator);
+    reportHalf = integrator.getThermostat() == AxisThermostat::None ? 0.0 : 0.5 * integrator.getStepSize();
     if (!valid || (changed && !trustContext)) {
         // A new start (setPositions, setState, a minimization): made rigid by projection.
         project(context, integrator);
@@ -193,10 +211,24 @@ void ReferenceIntegrateAxisStepKernel::synchronize(ContextImpl& context, const A
     }
     ReferencePlatform::PlatformData& data = platformData(context);
     if (trustContext) {
-        remember(context);
+        // After a checkpoint: the Context held the body state's sites and reported velocities, but a Force may
+        // have changed them since (updateContextState runs before this step's synchronize): compare with
+        // what this state writes, so that a CMMotionRemover or barostat acts as in the uninterrupted run.
         trustContext = false;
         changed = false;
-        return;
+        if (!watch)
+            return;
+        writtenPositions = *data.positions;
+        writtenVelocities = *data.velocities;
+        double* sites = flat(writtenPositions);
+        double* siteVelocities = flat(writtenVelocities);
+        const int* index = bodies.siteParticles.data();
+        forEachBody(context, [&](int first, int last) {
+            for (int b = first; b < last; b++) {
+                splittingSites(bodies, state, b, sites, index);
+                reportedSiteVelocities(b, siteVelocities, index);
+            }
+        });
     }
     if (!watch)
         return;
@@ -510,7 +542,7 @@ void ReferenceIntegrateAxisStepKernel::execute(ContextImpl& context, const AxisI
             splittingForces(bodies, state, b, forces, index);
             splittingKick(bodies, state, b, half);
             bodyFlags[b] = finite(state.momenta, 3 * b, 3 * b + 3) && finite(state.angular, 3 * b, 3 * b + 3);
-            splittingSiteVelocities(bodies, state, b, velocities, index);
+            reportedSiteVelocities(b, velocities, index);
         }
     });
     for (char flag : bodyFlags)
@@ -523,14 +555,25 @@ void ReferenceIntegrateAxisStepKernel::execute(ContextImpl& context, const AxisI
 
 std::vector<double> ReferenceIntegrateAxisStepKernel::kineticEnergies(ContextImpl& context,
                                                                       const AxisIntegrator& integrator) {
+    // Translational and rotational of the reported momenta (the half-step ones of a thermostatted
+    // splitting), then the same of the step boundary's.
     synchronize(context, integrator);
-    double translational = 0.0, rotational = 0.0;
+    double reported[2] = {0.0, 0.0}, boundary[2] = {0.0, 0.0};
     for (int b = 0; b < bodies.getNumBodies(); b++) {
         const double* p = &state.momenta[3 * b];
-        translational += 0.5 * (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]) / bodies.masses[b];
-        rotational += rotationalKineticEnergy(&bodies.inertia[3 * b], &state.angular[3 * b]);
+        boundary[0] += 0.5 * (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]) / bodies.masses[b];
+        boundary[1] += rotationalKineticEnergy(&bodies.inertia[3 * b], &state.angular[3 * b]);
+        if (reportHalf != 0.0) {
+            double momentum[3], angular[3];
+            halfStepMomenta(bodies, state, b, reportHalf, momentum, angular);
+            reported[0] += 0.5 * (momentum[0] * momentum[0] + momentum[1] * momentum[1] + momentum[2] * momentum[2]) /
+                           bodies.masses[b];
+            reported[1] += rotationalKineticEnergy(&bodies.inertia[3 * b], angular);
+        }
     }
-    return {translational, rotational};
+    if (reportHalf == 0.0)
+        return {boundary[0], boundary[1], boundary[0], boundary[1]};
+    return {reported[0], reported[1], boundary[0], boundary[1]};
 }
 
 double ReferenceIntegrateAxisStepKernel::deviation(int body) const {
