@@ -322,9 +322,10 @@ void principalAxisRotation(const double* inertia, int axis, double duration, dou
     const int i = (axis + 1) % 3;
     const int j = (axis + 2) % 3;
     const double angle = duration * angular[axis] / inertia[axis];
-    const double s = std::sin(angle);
-    const double half = std::sin(0.5 * angle);
-    const double v = 2.0 * (half * half);
+    // sin(angle) and 1 - cos(angle) from one sine/cosine pair of angle/2 (no cancellation for small angles).
+    const double sinHalf = std::sin(0.5 * angle), cosHalf = std::cos(0.5 * angle);
+    const double s = 2.0 * sinHalf * cosHalf;
+    const double v = 2.0 * (sinHalf * sinHalf);
     for (int d = 0; d < 3; d++) {
         const double ui = axes[3 * i + d];
         const double uj = axes[3 * j + d];
@@ -342,9 +343,9 @@ void linearRotorRotation(double lambda, const double* angular, double duration, 
     const double a = size > 0 ? angular[1] / size : 0.0;
     const double c = size > 0 ? angular[2] / size : 0.0;
     const double angle = duration * size / lambda;
-    const double s = std::sin(angle);
-    const double half = std::sin(0.5 * angle);
-    const double v = 2.0 * (half * half);
+    const double sinHalf = std::sin(0.5 * angle), cosHalf = std::cos(0.5 * angle);
+    const double s = 2.0 * sinHalf * cosHalf;
+    const double v = 2.0 * (sinHalf * sinHalf);
     const double increment[3][3] = {
         {-v, s * c, -s * a}, {-s * c, -v * c * c, v * a * c}, {s * a, v * a * c, -v * a * a}};
     double rotated[9];
