@@ -54,7 +54,7 @@ def test_context_velocities_kinetic_energy_and_temperatures_are_the_half_step_on
     integrator = (
         AxisLangevinIntegrator(300, 5, 0.006, seed=4, backend=backend)
         if kind == "langevin"
-        else AxisCSVRIntegrator(300, 0.1, 0.006, backend=backend)
+        else AxisCSVRIntegrator(300, 0.1, 0.006, seed=4, backend=backend)
     )
     simulation = _simulation(water30, integrator, REFERENCE)
     simulation.step(30)
