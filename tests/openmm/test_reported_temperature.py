@@ -153,8 +153,10 @@ def _run_monitor(box, timestep, steps):
 @pytest.mark.parametrize("timestep, warns", [(0.001, False), (0.002, False), (0.008, True)])
 def test_step_size_monitor_warns_once_at_8_fs_and_not_at_1_or_2_fs(water30, timestep, warns):
     # TIP4P-Ew's rotational effective omega h is ~112/ps x h: 0.11, 0.22 and 0.9 (> 0.8) at 1, 2, 8 fs.
-    # 400 steps (40 samples) decide at 1-2 fs, where the bound is far; 800 at 8 fs, 12 % above it.
-    integrator, caught = _run_monitor(water30, timestep, 800 if warns else 400)
+    # 400 steps (40 samples) decide at 1-2 fs, where the bound is far; at 8 fs, only 12 % above it, the
+    # running estimate needs its error below 4 % to pass the 3-sigma test: 800 steps did so on most minimized
+    # boxes (the minimization on several threads differs between processes), 2000 in each of three fresh runs.
+    integrator, caught = _run_monitor(water30, timestep, 2000 if warns else 400)
     assert len(caught) == (1 if warns else 0)
     d = integrator.diagnostics()
     assert d["omega_h_rotational"] == pytest.approx(112 * timestep, rel=0.25)
