@@ -25,6 +25,7 @@ from omm_axes.core.forms import FORMS, PositionCorrection
 from omm_axes.core.kernels import CompiledForm, resolve_kernels
 from omm_axes.core.rigidbody import RigidBody, RigidBodySet
 from omm_axes.core.schemes import Scheme, make_method, system_arguments
+from omm_axes.core.schemes.thermostatted import HalfStepVelocities
 from omm_axes.core.settings import DynamicsSettings, validate_settings
 from omm_axes.core.vectors import cross, row_dots
 from omm_axes.forces import ForceBackend, as_force_backend
@@ -651,7 +652,12 @@ class AxisDynamics:
     @property
     def reports_half_step(self) -> bool:
         """Whether the scheme reports half-step velocities (:mod:`omm_axes.core.schemes.thermostatted`, eq. (1))."""
-        return bool(getattr(self._method, "reports_half_step", False))
+        return self._half_step_scheme() is not None
+
+    def _half_step_scheme(self) -> HalfStepVelocities | None:
+        """The scheme, where it reports half-step velocities (a thermostatted splitting, hybrid or not)."""
+        method = self._method
+        return method if isinstance(method, HalfStepVelocities) and method.reports_half_step else None
 
     def reported_velocities(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(R-dot (n_bodies, 3) nm/ps, u_k-dot (n_bodies, 3, 3) 1/ps) that the dynamics reports.
@@ -660,9 +666,10 @@ class AxisDynamics:
         splitting (from the forces at the stored positions, which the scheme keeps: evaluated once if it
         has none yet), the stored state's velocities for every other scheme. The stored state is not changed.
         """
-        if not self.reports_half_step:
+        scheme = self._half_step_scheme()
+        if scheme is None:
             return self.form.velocities(self._y)
-        return self._method.half_step_velocities(self._y)
+        return scheme.half_step_velocities(self._y)
 
     def reported_site_velocities(self) -> NDArray[np.float64]:
         """Site velocities v_i = R-dot + sum_k x_ik u_k-dot of :meth:`reported_velocities`, (n_sites, 3), nm/ps."""
@@ -688,11 +695,11 @@ class AxisDynamics:
         (one force evaluation if the scheme has no forces yet, which its next step then uses).
         Positions, time and step count are kept.
         """
-        take = self._method.take_half_step_velocities if self.reports_half_step else None
-        if take is None:
+        scheme = self._half_step_scheme()
+        if scheme is None:
             raise ValueError(f"the {self.method} scheme reports the velocities of its state, not half-step ones")
         y = self._y.copy()
-        take(y)
+        scheme.take_half_step_velocities(y)
         self._y = y
         self._version += 1
 
