@@ -196,7 +196,12 @@ def build_water_box(
     system = forcefield.createSystem(
         modeller.topology, nonbondedMethod=app.PME, nonbondedCutoff=cutoff_nm * unit.nanometer, rigidWater=True
     )
-    context = openmm.Context(system, openmm.VerletIntegrator(1e-3), openmm.Platform.getPlatformByName(platform))
+    # One CPU thread: the minimized box is then the same in every process (several threads sum forces in
+    # varying order), so fixed-seed runs from it repeat.
+    properties = {"Threads": "1"} if platform == "CPU" else {}
+    context = openmm.Context(
+        system, openmm.VerletIntegrator(1e-3), openmm.Platform.getPlatformByName(platform), properties
+    )
     context.setPositions(modeller.positions)
     context.computeVirtualSites()
     if minimize:
