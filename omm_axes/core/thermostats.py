@@ -94,7 +94,7 @@ from __future__ import annotations
 
 import math
 import secrets
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -359,6 +359,7 @@ def thermostatted_step(
     thermostat: Thermostat,
     step: int,
     sequence: Sequence[tuple[int, float]] = sp.ROTOR_SEQUENCE,
+    rotation: Callable[..., tuple[NDArray, NDArray]] | None = None,
 ) -> sp.SplittingState:
     """One step (1), B(h/2) A(h/2) O(h) A(h/2) B(h/2); one call of ``generalized_forces``.
 
@@ -377,6 +378,9 @@ def thermostatted_step(
         Step number, the counter of the step's random draws.
     sequence : sequence of (axis, fraction)
         Free-rotor composition of each A(h/2).
+    rotation : callable, optional
+        ``(axes, angular, bodies, duration) -> (axes, angular)``, the free-rotor flow of each A(h/2) in place
+        of the composition (e.g. the exact flow of :mod:`omm_axes.core.rotor`); ``sequence`` is then unused.
 
     Returns
     -------
@@ -394,10 +398,15 @@ def thermostatted_step(
         half,
     )
     centers = sp.translate(state.centers, momenta, bodies.masses, half)
-    axes, angular = sp.rotor_flow(state.axes, angular, bodies, half, sequence)
+    if rotation is None:
+
+        def rotation(axes, angular, bodies, duration):
+            return sp.rotor_flow(axes, angular, bodies, duration, sequence)
+
+    axes, angular = rotation(state.axes, angular, bodies, half)
     momenta, angular = thermostat.apply(momenta, angular, bodies, timestep, step)
     centers = sp.translate(centers, momenta, bodies.masses, half)
-    axes, angular = sp.rotor_flow(axes, angular, bodies, half, sequence)
+    axes, angular = rotation(axes, angular, bodies, half)
     center_forces, axis_forces = generalized_forces(centers, axes)
     momenta, angular = sp.kick(momenta, angular, axes, center_forces, axis_forces, bodies, half)
     return sp.SplittingState(centers, momenta, axes, angular, center_forces, axis_forces)

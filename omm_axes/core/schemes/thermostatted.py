@@ -211,22 +211,13 @@ class ThermostattedSplittingScheme(HalfStepVelocities):
 
     def _step_with_rotation(self, state: sp.SplittingState, step: int) -> sp.SplittingState:
         """:func:`~omm_axes.core.thermostats.thermostatted_step` with this scheme's free-rotor flow in each A(h/2)."""
-        bodies, half, rotate = self.bodies, 0.5 * self.timestep, self._rotor_flow
-        assert rotate is not None
-        momenta, angular = sp.kick(
-            state.center_momenta,
-            state.body_angular_momenta,
-            state.axes,
-            state.center_forces,
-            state.axis_forces,
-            bodies,
-            half,
+        assert self._rotor_flow is not None
+        return thermostatted_step(
+            state,
+            self.system.generalized_forces,
+            self.bodies,
+            self.timestep,
+            self.thermostat,
+            step,
+            rotation=self._rotor_flow,
         )
-        centers = sp.translate(state.centers, momenta, bodies.masses, half)
-        axes, angular = rotate(state.axes, angular, bodies, half)
-        momenta, angular = self.thermostat.apply(momenta, angular, bodies, self.timestep, step)
-        centers = sp.translate(centers, momenta, bodies.masses, half)
-        axes, angular = rotate(axes, angular, bodies, half)
-        center_forces, axis_forces = self.system.generalized_forces(centers, axes)
-        momenta, angular = sp.kick(momenta, angular, axes, center_forces, axis_forces, bodies, half)
-        return sp.SplittingState(centers, momenta, axes, angular, center_forces, axis_forces)
